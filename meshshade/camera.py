@@ -1,0 +1,245 @@
+"""Cameras: look-at orthographic and perspective views, projection and rays.
+
+Conventions (README, "Conventions"): right-handed world; the camera looks down
+its -z axis; image row 0 is at the top; pixel (row j, column i) has its centre
+at raster (i + 0.5, j + 0.5); sizes are [W, H] outside code and arrays are
+(H, W).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Camera", "Projected", "frame_camera"]
+
+
+def _vec3(name: str, value) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be three finite numbers, got {value!r}")
+    return tuple(float(x) for x in arr)
+
+
+@dataclass(frozen=True)
+class Projected:
+    """Vertices projected to the raster.
+
+    Attributes
+    ----------
+    xy : (V, 2) float64
+        Raster coordinates in pixels, x right, y down.
+    depth : (V,) float64
+        View-space depth: distance along the viewing direction.
+    inv_w : (V,) float64
+        1 / depth for a perspective camera (for perspective-correct
+        interpolation); ones for an orthographic camera.
+    depth01 : (V,) float64
+        Depth mapped to [0, 1] from the near to the far plane, affine in screen
+        space (so it may be interpolated linearly across a triangle on the
+        raster): ``(z - n)/(f - n)`` orthographic, ``(1/n - 1/z)/(1/n - 1/f)``
+        perspective.
+    """
+
+    xy: np.ndarray
+    depth: np.ndarray
+    inv_w: np.ndarray
+    depth01: np.ndarray
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A look-at camera and its image size.
+
+    Parameters
+    ----------
+    projection : {"orthographic", "perspective"}
+    eye, target, up : 3-tuples of float
+    size : (W, H) ints, pixels.
+    height : float
+        World-space height of the orthographic view.
+    fov_deg : float
+        Vertical field of view of the perspective camera, degrees.
+    near, far : float
+        Clip distances along the view direction.
+    """
+
+    projection: str
+    eye: tuple
+    target: tuple
+    up: tuple
+    size: tuple
+    height: float = 2.2
+    fov_deg: float = 40.0
+    near: float = 1e-3
+    far: float = 100.0
+
+    def __post_init__(self):
+        if self.projection not in ("orthographic", "perspective"):
+            raise ValueError(f"projection must be 'orthographic' or 'perspective', got {self.projection!r}")
+        object.__setattr__(self, "eye", _vec3("eye", self.eye))
+        object.__setattr__(self, "target", _vec3("target", self.target))
+        object.__setattr__(self, "up", _vec3("up", self.up))
+        w, h = self.size
+        if int(w) != w or int(h) != h or w < 1 or h < 1:
+            raise ValueError(f"size must be two positive integers [W, H], got {self.size!r}")
+        object.__setattr__(self, "size", (int(w), int(h)))
+        fwd = np.subtract(self.target, self.eye)
+        dist = np.linalg.norm(fwd)
+        if not dist > 0:
+            raise ValueError(f"eye and target must differ, both are {list(self.eye)}")
+        up = np.asarray(self.up)
+        cross = np.linalg.norm(np.cross(fwd / dist, up))
+        if not cross > 1e-9 * max(np.linalg.norm(up), 1e-300):
+            raise ValueError(f"up {list(self.up)} must not be parallel to the view direction {list(fwd / dist)}")
+        if self.projection == "orthographic" and not (math.isfinite(self.height) and self.height > 0):
+            raise ValueError(f"orthographic height must be positive, got {self.height!r}")
+        if self.projection == "perspective" and not (0 < self.fov_deg < 180):
+            raise ValueError(f"fov_deg must be in (0, 180) degrees, got {self.fov_deg!r}")
+        if not (0 <= self.near < self.far):
+            raise ValueError(f"need 0 <= near < far, got near={self.near}, far={self.far}")
+
+    # ------------------------------------------------------------------ basis
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Array shape (H, W)."""
+        return self.size[1], self.size[0]
+
+    @property
+    def aspect(self) -> float:
+        return self.size[0] / self.size[1]
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit (right, up, forward) vectors of the camera, each (3,) float64."""
+        f = np.subtract(self.target, self.eye)
+        f = f / np.linalg.norm(f)
+        r = np.cross(f, self.up)
+        r = r / np.linalg.norm(r)
+        u = np.cross(r, f)
+        return r, u, f
+
+    def view_matrix(self) -> np.ndarray:
+        """(4, 4) world-to-view matrix (OpenGL convention: camera looks down -z)."""
+        r, u, f = self.basis()
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = r, u, -f
+        m[:3, 3] = -m[:3, :3] @ np.asarray(self.eye)
+        return m
+
+    def projection_matrix(self) -> np.ndarray:
+        """(4, 4) view-to-clip matrix (OpenGL convention, NDC in [-1, 1]^3)."""
+        n, fa = self.near, self.far
+        p = np.zeros((4, 4))
+        if self.projection == "orthographic":
+            hh = self.height / 2
+            p[0, 0], p[1, 1] = 1 / (hh * self.aspect), 1 / hh
+            p[2, 2], p[2, 3], p[3, 3] = -2 / (fa - n), -(fa + n) / (fa - n), 1.0
+        else:
+            g = 1 / math.tan(math.radians(self.fov_deg) / 2)
+            p[0, 0], p[1, 1] = g / self.aspect, g
+            p[2, 2], p[2, 3], p[3, 2] = -(fa + n) / (fa - n), -2 * fa * n / (fa - n), -1.0
+        return p
+
+    # ------------------------------------------------------------------ projection
+    def project(self, points: np.ndarray) -> Projected:
+        """Project world points (V, 3) float64 to the raster; see ``Projected``."""
+        r, u, f = self.basis()
+        rel = np.asarray(points, dtype=np.float64) - np.asarray(self.eye)
+        xv, yv, z = rel @ r, rel @ u, rel @ f
+        w_px, h_px = self.size
+        n, fa = self.near, self.far
+        if self.projection == "orthographic":
+            hh = self.height / 2
+            xn, yn = xv / (hh * self.aspect), yv / hh
+            inv_w = np.ones_like(z)
+            depth01 = (z - n) / (fa - n)
+        else:
+            th = math.tan(math.radians(self.fov_deg) / 2)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv_w = 1.0 / z
+                xn, yn = xv * inv_w / (th * self.aspect), yv * inv_w / th
+                depth01 = (1 / n - inv_w) / (1 / n - 1 / fa) if n > 0 else 1 - n * inv_w
+        xy = np.stack([(xn + 1) * (w_px / 2), (1 - yn) * (h_px / 2)], axis=1)
+        return Projected(xy=xy, depth=z, inv_w=inv_w, depth01=depth01)
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rays through every pixel centre, row-major.
+
+        Returns
+        -------
+        origins : (H*W, 3) float64
+        directions : (H*W, 3) float64, unit.
+        """
+        w_px, h_px = self.size
+        r, u, f = self.basis()
+        xn = (np.arange(w_px) + 0.5) / w_px * 2 - 1            # (W,)
+        yn = 1 - (np.arange(h_px) + 0.5) / h_px * 2            # (H,)
+        xn, yn = np.meshgrid(xn, yn)                             # (H, W)
+        xn, yn = xn.ravel(), yn.ravel()
+        eye = np.asarray(self.eye)
+        if self.projection == "orthographic":
+            hh = self.height / 2
+            origins = eye + (xn * hh * self.aspect)[:, None] * r + (yn * hh)[:, None] * u
+            directions = np.broadcast_to(f, origins.shape).copy()
+        else:
+            th = math.tan(math.radians(self.fov_deg) / 2)
+            d = (xn * th * self.aspect)[:, None] * r + (yn * th)[:, None] * u + f
+            directions = d / np.linalg.norm(d, axis=1, keepdims=True)
+            origins = np.broadcast_to(eye, directions.shape).copy()
+        return origins, directions
+
+    def to_json(self) -> dict:
+        """The camera as written to metrics.json: enough for another renderer to reproduce it."""
+        out = {"projection": self.projection, "eye": list(self.eye), "target": list(self.target),
+               "up": list(self.up), "size": list(self.size)}
+        if self.projection == "orthographic":
+            out["height"] = self.height
+        else:
+            out["fov_deg"] = self.fov_deg
+        out.update(near=self.near, far=self.far,
+                   view_matrix=self.view_matrix().tolist(), projection_matrix=self.projection_matrix().tolist())
+        return out
+
+
+def frame_camera(center, radius: float, size, projection: str = "orthographic", eye=None, target=None,
+                 up=None, height: float | None = None, fov_deg: float | None = None) -> Camera:
+    """A camera that frames a bounding sphere, looking from +z by default.
+
+    The orthographic view is 2.2 radii tall (and at least as wide); the
+    perspective camera (40 degrees by default) stands back until the sphere
+    plus 10% fits the narrower field. Near and far bracket the sphere.
+
+    Parameters
+    ----------
+    center : (3,) float64; radius : float
+    size : (W, H)
+    eye, target, up : optional 3-vectors overriding the default view.
+    """
+    center = np.asarray(center, dtype=np.float64)
+    target = center if target is None else np.asarray(target, dtype=np.float64)
+    up = (0.0, 1.0, 0.0) if up is None else up
+    w_px, h_px = size
+    if projection == "perspective":
+        fov = 40.0 if fov_deg is None else float(fov_deg)
+        half_v = math.radians(fov) / 2
+        half = min(half_v, math.atan(math.tan(half_v) * w_px / h_px))
+        dist = 1.1 * radius / math.sin(half)
+    else:
+        fov = 40.0 if fov_deg is None else float(fov_deg)
+        dist = 5.0 * radius
+    if height is None:
+        height = 2.2 * radius * max(1.0, h_px / w_px)
+    if eye is None:
+        eye = target + np.array([0.0, 0.0, dist])
+    eye = np.asarray(_vec3("eye", eye))
+    tgt = np.asarray(_vec3("target", target))
+    d_eye = float(np.linalg.norm(center - eye))
+    if projection == "perspective":
+        near = max(d_eye - 1.5 * radius, 1e-3 * max(d_eye, radius))
+    else:
+        near = 0.0
+    far = d_eye + 1.5 * radius + abs(float(np.dot(center - tgt, center - tgt))) ** 0.5
+    return Camera(projection=projection, eye=tuple(eye), target=tuple(tgt), up=tuple(up), size=(w_px, h_px),
+                  height=float(height), fov_deg=fov, near=float(near), far=float(far))

@@ -1,0 +1,185 @@
+"""Vertex normals estimated from faces, and closed-mesh detection.
+
+Weightings (NUMERICS.md, "Vertex normals from faces"), with e1, e2 the face's
+two edges at the vertex:
+
+* ``uniform``: sum of unit face normals;
+* ``area``: sum of e1 x e2 (twice the face area times its normal);
+* ``angle``: sum of angle(e1, e2) * unit face normal (Thuermer & Wuethrich 1998);
+* ``max``: sum of (e1 x e2) / (|e1|^2 |e2|^2) (Nelson Max, "Weights for
+  computing vertex normals from facet normals", JGT 1999), exact for any
+  tessellation of a sphere; a corner with a zero-length edge falls back to
+  its area weight.
+
+Vertices are welded by position before averaging (tolerance relative to the
+bounding-box diagonal), so duplicated seam columns and pole vertices get the
+full one-ring; the result is copied back to every duplicate. Estimation
+always starts from zero: it never accumulates onto normals already present.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels import normalize
+
+__all__ = ["WEIGHTINGS", "estimate_vertex_normals", "face_normals", "weld", "is_closed"]
+
+WEIGHTINGS = ("uniform", "area", "angle", "max")
+
+#: Welding tolerance, as a fraction of the bounding-box diagonal.
+WELD_TOL = 1e-9
+
+
+def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
+    """Map vertices to welded ids by position.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    rel_tol : float
+        Positions closer than ``rel_tol * diagonal`` (on a grid of that pitch)
+        are the same point.
+
+    Returns
+    -------
+    ids : (V,) intp, equal for coincident vertices.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if len(v) == 0:
+        return np.zeros(0, dtype=np.intp)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    diag = float(np.linalg.norm(hi - lo)) or 1.0
+    q = np.round((v - lo) / (diag * rel_tol)).astype(np.int64)
+    _, ids = np.unique(q, axis=0, return_inverse=True)
+    return ids.reshape(-1).astype(np.intp)
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit geometric face normals (F, 3) float64; zero for degenerate faces.
+
+    The threshold for "degenerate" is relative: |e1 x e2| must exceed
+    1e-14 * |e1| |e2|, so it holds at any coordinate scale.
+    """
+    tri = vertices[faces]
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    n = np.cross(e1, e2)
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    unit, bad = normalize(n, fallback=np.zeros(3))
+    bad |= ~(np.linalg.norm(n, axis=1) > 1e-14 * scale)
+    unit[bad] = 0.0
+    return unit
+
+
+def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: str = "angle"):
+    """Estimate unit vertex normals from the faces.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int
+    weighting : {"uniform", "area", "angle", "max"}
+
+    Returns
+    -------
+    normals : (V, 3) float64, unit.
+    fallbacks : int
+        Vertices whose weighted sum vanished (a fin or 180-degree fold, or
+        only degenerate faces): they take the normal of their largest
+        incident face instead, or +z if every incident face is degenerate.
+    """
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"unknown normal weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}")
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.intp)
+    ids = weld(v)
+    n_ids = int(ids.max()) + 1 if len(ids) else 0
+    tri = v[f]                                              # (F, 3, 3)
+    fn = face_normals(v, f)                                 # (F, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    acc = np.zeros((n_ids, 3))
+    mag = np.zeros(n_ids)                                   # sum of |weight|, for a relative zero test
+    for k in range(3):                                      # the three corners of every face at once
+        e1 = tri[:, (k + 1) % 3] - tri[:, k]
+        e2 = tri[:, (k + 2) % 3] - tri[:, k]
+        if weighting == "uniform":
+            w = fn
+        elif weighting == "area":
+            w = cross
+        elif weighting == "angle":
+            ang = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
+            w = ang[:, None] * fn
+        else:
+            l2 = np.einsum("ij,ij->i", e1, e1) * np.einsum("ij,ij->i", e2, e2)
+            ok = l2 > 0
+            w = np.where(ok[:, None], cross / np.where(ok, l2, 1.0)[:, None], cross)
+        w = np.where(np.any(fn != 0, axis=1)[:, None], w, 0.0)   # degenerate faces contribute nothing
+        np.add.at(acc, ids[f[:, k]], w)
+        np.add.at(mag, ids[f[:, k]], np.linalg.norm(w, axis=1))
+    # fallback for sums that vanished (to rounding, relative to their terms):
+    # the normal of the largest incident face
+    area = np.linalg.norm(cross, axis=1)
+    best = np.full(n_ids, -1.0)
+    for k in range(3):
+        np.maximum.at(best, ids[f[:, k]], area)
+    best_face = np.full(n_ids, -1, dtype=np.intp)
+    for k in range(3):
+        hit = np.flatnonzero(area >= best[ids[f[:, k]]])
+        best_face[ids[f[hit, k]]] = hit
+    fb = np.where((best_face >= 0)[:, None], fn[np.maximum(best_face, 0)], 0.0)
+    fb[~np.any(fb != 0, axis=1)] = (0.0, 0.0, 1.0)
+    unit, used = normalize(acc, fallback=fb)
+    used |= ~(np.linalg.norm(acc, axis=1) > 1e-12 * mag)
+    unit[used] = fb[used]
+    referenced = np.zeros(n_ids, dtype=bool)
+    referenced[ids[f.ravel()]] = True
+    return unit[ids], int(np.count_nonzero(used & referenced))
+
+
+def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """True for a closed, consistently wound, outward-facing mesh.
+
+    Topology is taken on the position-welded vertices, so split rims (flat
+    caps) still count as closed. Every undirected edge must be used exactly
+    twice, once in each direction, and the signed volume must be positive.
+    """
+    f = np.asarray(faces, dtype=np.intp)
+    if len(f) == 0:
+        return False
+    ids = weld(vertices)[f]
+    a = ids.reshape(-1)
+    b = np.roll(ids, -1, axis=1).reshape(-1)
+    if np.any(a == b):
+        return False
+    directed = np.stack([a, b], axis=1)
+    _, counts = np.unique(directed, axis=0, return_counts=True)
+    if np.any(counts != 1):
+        return False
+    undirected = np.sort(directed, axis=1)
+    _, ucounts = np.unique(undirected, axis=0, return_counts=True)
+    if np.any(ucounts != 2):
+        return False
+    tri = np.asarray(vertices, dtype=np.float64)[f]
+    tri = tri - tri.reshape(-1, 3).mean(axis=0)
+    volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+    return bool(volume > 0)
+
+
+def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Generalised winding number of a closed mesh about ``point``.
+
+    The sum of the signed solid angles of the triangles seen from the point,
+    over 4 pi (Van Oosterom & Strackee 1983; Jacobson et al. 2013): about 1
+    inside a closed outward mesh, 0 outside.
+
+    Parameters
+    ----------
+    point : (3,) float64; vertices : (V, 3) float64; faces : (F, 3) int
+    """
+    tri = np.asarray(vertices, dtype=np.float64)[faces] - np.asarray(point, dtype=np.float64)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    num = np.einsum("ij,ij->i", a, np.cross(b, c))
+    den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
+           + np.einsum("ij,ij->i", c, a) * lb)
+    return float(np.sum(2.0 * np.arctan2(num, den)) / (4.0 * np.pi))

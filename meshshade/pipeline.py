@@ -1,0 +1,318 @@
+"""The render pipeline: plan, then run only the planned stages.
+
+Data flows one way: surface -> tessellate -> (normals) -> camera -> rasterize
+-> G-buffer -> shade (one pass per mode) -> reference -> scores -> report.
+Frozen dataclasses pass between the stages; nothing is global.
+
+``plan(request)`` lists the stages that the requested modes, metrics and
+outputs need, each with the reason; ``render(request)`` runs exactly those.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import Camera, frame_camera
+from .shading import MODES, ShadeContext, get_shader, resolve_modes
+
+__all__ = ["RenderRequest", "Stage", "plan", "render", "compare", "RenderResult", "Comparison",
+           "NORMAL_KINDS", "DEFAULT_LIGHT"]
+
+NORMAL_KINDS = ("analytic", "uniform", "area", "angle", "max")
+DEFAULT_LIGHT = (-1 / math.sqrt(3), 1 / math.sqrt(3), 1 / math.sqrt(3))
+DEFAULT_FACETS = {"sphere": 16, "cylinder": 16, "sine": 8, "sine2": 8}
+
+
+def _unit_light(light) -> tuple[float, float, float]:
+    arr = np.asarray(light, dtype=np.float64).reshape(-1)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"light must be three finite numbers X,Y,Z (the direction toward the light), got {light!r}")
+    m = np.max(np.abs(arr))
+    if m == 0:
+        raise ValueError("light direction must not be zero; give the direction toward the light, e.g. -1,1,1")
+    arr = arr / m
+    arr = arr / np.linalg.norm(arr)
+    return tuple(float(x) for x in arr)
+
+
+@dataclass(frozen=True)
+class RenderRequest:
+    """Everything one render needs; validated once, here.
+
+    Parameters
+    ----------
+    shape : {"sphere", "cylinder", "sine", "sine2"}
+    params : dict
+        Surface parameters (e.g. ``{"radius": 1.0}``); defaults per shape.
+    facets : int or None
+        Tessellation density (shape's default when None).
+    sphere_kind : {"uv", "ico"}
+    modes : tuple of str, or "all"
+    normals : {"analytic", "uniform", "area", "angle", "max"}
+    size : (W, H)
+    light : (3,) direction toward the light; normalised here.
+    projection : {"orthographic", "perspective"}
+    eye, target, up : optional 3-vectors overriding the default framing.
+    height : float, optional, orthographic view height (world units).
+    fov_deg : float, optional, perspective vertical field of view.
+    scores : bool
+        Compute the reference and the scores.
+    buffers : bool
+        Also write the G-buffer.
+    """
+
+    shape: str = "sphere"
+    params: dict = field(default_factory=dict)
+    facets: int | None = None
+    sphere_kind: str = "uv"
+    modes: tuple = ("flat", "gouraud", "gouraud-signed", "phong", "slerp")
+    normals: str = "analytic"
+    size: tuple = (512, 512)
+    light: tuple = DEFAULT_LIGHT
+    projection: str = "orthographic"
+    eye: tuple | None = None
+    target: tuple | None = None
+    up: tuple | None = None
+    height: float | None = None
+    fov_deg: float | None = None
+    scores: bool = True
+    buffers: bool = False
+
+    def __post_init__(self):
+        from assets_gen import SHAPES
+
+        if self.shape not in SHAPES:
+            raise ValueError(f"unknown shape {self.shape!r}; expected one of {', '.join(SHAPES)}")
+        object.__setattr__(self, "modes", resolve_modes(self.modes))
+        if self.normals not in NORMAL_KINDS:
+            raise ValueError(f"unknown normals {self.normals!r}; expected one of {', '.join(NORMAL_KINDS)}")
+        object.__setattr__(self, "light", _unit_light(self.light))
+        if self.projection not in ("orthographic", "perspective"):
+            raise ValueError(f"camera must be 'orthographic' or 'perspective', got {self.projection!r}")
+        w, h = self.size
+        if isinstance(w, bool) or int(w) != w or int(h) != h or w < 1 or h < 1:
+            raise ValueError(f"size must be two positive integers W, H, got {self.size!r}")
+        object.__setattr__(self, "size", (int(w), int(h)))
+        facets = DEFAULT_FACETS[self.shape] if self.facets is None else self.facets
+        if isinstance(facets, bool) or not isinstance(facets, (int, np.integer)) or facets < 0:
+            raise ValueError(f"facets must be a non-negative integer, got {facets!r}")
+        object.__setattr__(self, "facets", int(facets))
+        if self.sphere_kind not in ("uv", "ico"):
+            raise ValueError(f"sphere kind must be 'uv' or 'ico', got {self.sphere_kind!r}")
+        if self.height is not None and not (math.isfinite(self.height) and self.height > 0):
+            raise ValueError(f"height must be a positive number of world units, got {self.height!r}")
+        if self.fov_deg is not None and not (0 < self.fov_deg < 180):
+            raise ValueError(f"fov must be in (0, 180) degrees, got {self.fov_deg!r}")
+
+    def surface(self):
+        """The analytic surface (assets_gen), built from shape and params."""
+        from assets_gen import make_surface
+
+        return make_surface(self.shape, **self.params)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One planned stage and the reason it runs."""
+
+    name: str
+    reason: str
+
+
+def plan(request: RenderRequest) -> tuple[Stage, ...]:
+    """The stages ``render(request)`` will run, in order, each with its reason.
+
+    Only what is asked for: only the requested modes are shaded; the
+    perspective weights only for a perspective camera; vertex lighting only
+    for Gouraud modes; the reference and scores only unless ``scores=False``.
+    """
+    needs: dict[str, list[str]] = {}
+    for m in request.modes:
+        for n in sorted(MODES[m].needs):
+            needs.setdefault(n, []).append(m)
+    stages = [Stage("tessellate", f"{request.shape} at {request.facets} facets")]
+    if request.normals != "analytic":
+        stages.append(Stage(f"normals:{request.normals}", f"--normals {request.normals} estimates vertex normals"))
+    stages.append(Stage("rasterize", "every mode shades the G-buffer"))
+    if request.projection == "perspective":
+        stages.append(Stage("weights:perspective", "perspective camera: perspective-correct weights"))
+    for n in ("face-normals", "vertex-light"):
+        if n in needs:
+            stages.append(Stage(n, "needed by " + ", ".join(needs[n])))
+    for m in request.modes:
+        stages.append(Stage(f"shade:{m}", "requested mode"))
+    if request.scores:
+        stages.append(Stage("reference", "scores compare against the analytic surface"))
+        stages.append(Stage("scores", "scores are on (--no-scores turns them off)"))
+    return tuple(stages)
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """What ``render`` returns.
+
+    Attributes
+    ----------
+    request : RenderRequest
+    plan : tuple of Stage, the stages that ran.
+    mesh : trimesh.Trimesh, the tessellation.
+    camera : Camera
+    gbuffer : GBuffer
+    modes : dict name -> ModeResult (images are (H, W) float64).
+    reference : Reference or None
+    scores : dict name -> Scores, or None without scores.
+    surface_mask : (H, W) bool or None, covered by both mesh and true surface.
+    normals_error_deg : dict or None, estimated vs analytic vertex normals.
+    time_s : dict stage -> seconds (``shade`` times are per mode in ``mode_time_s``).
+    mode_time_s : dict mode -> seconds.
+    diagnostics : dict
+    """
+
+    request: RenderRequest
+    plan: tuple
+    mesh: object
+    camera: Camera
+    gbuffer: object
+    modes: dict
+    reference: object
+    scores: dict | None
+    surface_mask: object
+    normals_error_deg: dict | None
+    time_s: dict
+    mode_time_s: dict
+    diagnostics: dict
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """What ``compare`` returns: scores and timings, no images."""
+
+    plan: tuple
+    scores: dict
+    time_s: dict
+    mode_time_s: dict
+    diagnostics: dict
+
+
+class _Clock:
+    def __init__(self):
+        self.times: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
+
+
+def _camera_for(request: RenderRequest, surface) -> Camera:
+    center, radius = surface.bounding_sphere()
+    return frame_camera(center, radius, request.size, request.projection, eye=request.eye,
+                        target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
+
+
+def render(request: RenderRequest) -> RenderResult:
+    """Run the planned stages for ``request``.
+
+    Returns
+    -------
+    RenderResult with the images, the G-buffer, the reference, the scores
+    and the time each stage took.
+
+    Raises
+    ------
+    ValueError for a scene that cannot be rendered as asked (e.g. geometry
+    behind a perspective camera), with a message saying what to change.
+    """
+    from .kernels import angle_between
+    from .normals import estimate_vertex_normals, face_normals, is_closed, winding_number
+    from .raster import rasterize
+
+    stages = plan(request)
+    names = {s.name for s in stages}
+    clock = _Clock()
+    t_start = time.perf_counter()
+    surface = request.surface()
+    with clock("tessellate"):
+        if request.shape == "sphere":
+            mesh = surface.tessellate(request.facets, kind=request.sphere_kind)
+        else:
+            mesh = surface.tessellate(request.facets)
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.intp)
+        # the tessellation carries the analytic normals (split rims keep their own)
+        analytic = np.array(mesh.vertex_normals, dtype=np.float64)
+    normals_error = None
+    diagnostics: dict = {}
+    with clock("normals"):
+        if request.normals == "analytic":
+            vnormals = analytic
+        else:
+            vnormals, n_fb = estimate_vertex_normals(vertices, faces, request.normals)
+            diagnostics["normal_estimation_fallback"] = n_fb
+            ang = np.degrees(angle_between(vnormals, analytic))
+            normals_error = {"mean": float(ang.mean()), "max": float(ang.max())}
+    camera = _camera_for(request, surface)
+    proj = camera.project(vertices)
+    if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
+        raise ValueError(
+            f"geometry lies behind the perspective camera's near plane (nearest vertex at depth "
+            f"{proj.depth.min():.4g}, near plane at {camera.near:.4g}); move --eye further from the shape")
+    with clock("rasterize"):
+        closed = surface.closed and is_closed(vertices, faces)
+        eye_inside = closed and winding_number(np.asarray(camera.eye), vertices, faces) > 0.5
+        cull = closed and not eye_inside
+        gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, faces, request.size,
+                         cull_back=cull, perspective=camera.projection == "perspective")
+    diagnostics.update(back_face_culling=bool(cull), degenerate_faces=gbuf.stats.faces_degenerate,
+                       culled_faces=gbuf.stats.faces_culled, covered_pixels=int(gbuf.pixel.size))
+    with clock("face-normals"):
+        fnormals = face_normals(vertices, faces) if "face-normals" in names else None
+    with clock("vertex-light"):
+        vlight = vnormals @ np.asarray(request.light) if "vertex-light" in names else None
+    ctx = ShadeContext(light=np.asarray(request.light), vertex_normals=vnormals, face_normals=fnormals,
+                       vertex_light=vlight)
+    results, mode_times = {}, {}
+    for m in request.modes:
+        t0 = time.perf_counter()
+        results[m] = get_shader(m)(gbuf, ctx)
+        mode_times[m] = time.perf_counter() - t0
+        for k, v in results[m].diagnostics.items():
+            diagnostics[f"{m}:{k}"] = v
+    reference = scores = surface_mask = None
+    if request.scores:
+        from .reference import render_reference
+        from .scores import score
+
+        with clock("reference"):
+            reference = render_reference(surface, camera, request.light)
+        with clock("scores"):
+            surface_mask = gbuf.mask & reference.mask
+            scores = {}
+            for m, res in results.items():
+                normal_img = gbuf.scatter(res.normal) if res.normal is not None else None
+                scores[m] = score(res.image, reference.image, surface_mask, data_range=1.0,
+                                  normal=normal_img, true_normal=reference.normal)
+    times = {k: v for k, v in clock.times.items() if k in names or k in ("tessellate", "normals")}
+    times["shade"] = sum(mode_times.values())
+    times["total"] = time.perf_counter() - t_start
+    return RenderResult(request=request, plan=stages, mesh=mesh, camera=camera, gbuffer=gbuf, modes=results,
+                        reference=reference, scores=scores, surface_mask=surface_mask,
+                        normals_error_deg=normals_error, time_s=times, mode_time_s=mode_times,
+                        diagnostics=diagnostics)
+
+
+def compare(request: RenderRequest) -> Comparison:
+    """Render with scores on and return only the scores and timings."""
+    if not request.scores:
+        raise ValueError("compare needs scores; build the request with scores=True")
+    res = render(request)
+    return Comparison(plan=res.plan, scores=res.scores, time_s=res.time_s, mode_time_s=res.mode_time_s,
+                      diagnostics=res.diagnostics)

@@ -1,0 +1,332 @@
+"""Vectorised NumPy scanline rasterizer and the G-buffer it produces.
+
+Design (``../shared/PERFORMANCE.md``): spans per (triangle, row), fragments per
+span, both generated with ``np.repeat``/``cumsum`` and no Python loop over
+triangles or pixels; z-resolve with one ``np.minimum.at`` into a packed
+``uint64`` buffer (float32 depth bits high, face id low); interpolation
+weights computed afterwards, for the winning pixels only (deferred shading).
+
+Fill rule: pixel centres (i + 0.5, j + 0.5) are sampled. In raster
+coordinates (x right, y down; world-CCW faces appear clockwise) the rule is
+top-left: a centre exactly on a horizontal top edge or on a left edge is
+inside, one on a bottom or right edge is outside. Rows are taken on the
+half-open interval [y_min, y_max) and columns on [x_left, x_right); the column
+bounds are fixed with each edge's exact edge function, evaluated from the
+edge's upper endpoint, so two triangles that share an edge compute identical
+values and neither double-cover nor leave a crack.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["GBuffer", "rasterize", "fragments", "RasterStats"]
+
+_EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
+_LOW32 = np.uint64(0xFFFFFFFF)
+
+#: Triangles set up at once, and fragments generated at once: these bound the
+#: rasterizer's temporary memory whatever the mesh size (PERFORMANCE.md:
+#: batches of triangles, folded into one packed z-buffer, give the same image).
+FACE_BATCH = 1 << 18
+FRAGMENT_BATCH = 1 << 22
+
+
+@dataclass(frozen=True)
+class RasterStats:
+    """Counts from one rasterization (for diagnostics and tests)."""
+
+    faces_in: int
+    faces_degenerate: int
+    faces_culled: int
+    spans: int
+    fragments: int
+
+
+@dataclass(frozen=True)
+class GBuffer:
+    """Everything the shading passes need, and nothing they do not.
+
+    Image-shaped fields are (H, W); per-pixel fields are flat, over the
+    ``n`` covered pixels only, sorted by pixel index (structure of arrays).
+
+    Attributes
+    ----------
+    face_id : (H, W) int64
+        Triangle drawn at each pixel, -1 = background.
+    depth : (H, W) float32
+        View-space depth of the visible surface, ``inf`` for background.
+    pixel : (n,) intp
+        Flat (row-major) indices of the covered pixels.
+    face : (n,) intp
+        Triangle per covered pixel.
+    corners : (3, n) intp
+        Vertex indices of that triangle, shared by every mode's gathers.
+    weights : (3, n) float64
+        Interpolation weights of the three corners: barycentric at the pixel
+        centre, clamped to >= 0 and renormalised; perspective-correct for a
+        perspective camera.
+    face_sign : (F,) float64
+        +1 for front-facing triangles, -1 for back-facing ones drawn two-sided
+        (their normals are flipped toward the viewer).
+    xy : (V, 2) float64
+        Raster positions of the vertices (for scanline-form modes).
+    inv_w : (V,) float64
+        1 / view depth of the vertices (perspective), ones (orthographic).
+    faces : (F, 3) intp
+    perspective : bool
+    stats : RasterStats
+    """
+
+    face_id: np.ndarray
+    depth: np.ndarray
+    pixel: np.ndarray
+    face: np.ndarray
+    corners: np.ndarray
+    weights: np.ndarray
+    face_sign: np.ndarray
+    xy: np.ndarray
+    inv_w: np.ndarray
+    faces: np.ndarray
+    perspective: bool
+    stats: RasterStats
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.face_id.shape
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool coverage."""
+        return self.face_id >= 0
+
+    def scatter(self, values: np.ndarray, background: float = 0.0) -> np.ndarray:
+        """Place per-pixel ``values`` (n,) or (n, k) into an (H, W) or (H, W, k) float64 image."""
+        h, w = self.shape
+        out = np.full((h * w,) + values.shape[1:], background, dtype=np.float64)
+        out[self.pixel] = values
+        return out.reshape((h, w) + values.shape[1:])
+
+
+def _edge(ax, ay, bx, by, px, py):
+    """Edge function of p against the edge a -> b (a = upper endpoint).
+
+    Positive when p lies right of the edge (larger x at p's row). Always called
+    with the edge's upper endpoint first, so shared edges agree bit for bit.
+    """
+    return (px - ax) * (by - ay) - (py - ay) * (bx - ax)
+
+
+def _setup(xy, depth01, faces, cull_back):
+    """Triangle setup in float64, relative to one vertex (NUMERICS.md).
+
+    Returns per-face arrays for the drawable faces, plus counts.
+    """
+    x = xy[:, 0][faces]                        # (F, 3)
+    y = xy[:, 1][faces]
+    d = depth01[faces]
+    x0, y0 = x[:, :1], y[:, :1]
+    ex, ey = x - x0, y - y0                    # relative to vertex 0
+    area2 = ex[:, 1] * ey[:, 2] - ex[:, 2] * ey[:, 1]
+    finite = np.isfinite(area2) & np.all(np.isfinite(d), axis=1)
+    degenerate = ~finite | (area2 == 0)
+    culled = ~degenerate & cull_back & (area2 > 0)   # front-facing is area2 < 0 on the y-down raster
+    keep = ~degenerate & ~culled
+    return keep, int(degenerate.sum()), int(culled.sum()), area2
+
+
+def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull_back: bool = False):
+    """Generate fragments in bounded batches.
+
+    Parameters
+    ----------
+    xy : (V, 2) float64 raster coordinates.
+    depth01 : (V,) float64 depth in [0, 1], affine in screen space.
+    faces : (F, 3) integer vertex indices.
+    size : (W, H)
+    cull_back : bool
+        Drop triangles that are back-facing on the raster.
+
+    Yields
+    ------
+    pixel : (k,) intp flat pixel index; face : (k,) intp; depth : (k,) float32
+        One batch of fragments at a time. The final item yielded is a
+        ``RasterStats``.
+    """
+    width, height = size
+    faces = np.asarray(faces, dtype=np.intp)
+    n_deg = n_cull = n_spans = n_frags = 0
+    for start in range(0, len(faces), FACE_BATCH):
+        fb = faces[start:start + FACE_BATCH]
+        keep, deg, cul, _ = _setup(xy, depth01, fb, cull_back)
+        n_deg += deg
+        n_cull += cul
+        fid = np.flatnonzero(keep)
+        if fid.size == 0:
+            continue
+        tri = fb[fid]
+        x, y, d = xy[:, 0][tri], xy[:, 1][tri], depth01[tri]      # (f, 3)
+        # sort corners by y: T (top), M (middle), B (bottom)
+        order = np.argsort(y, axis=1, kind="stable")
+        xs = np.take_along_axis(x, order, 1)
+        ys = np.take_along_axis(y, order, 1)
+        xT, xM, xB = xs.T
+        yT, yM, yB = ys.T
+        # is M right of the long edge T->B? then the long edge bounds spans on the left
+        long_left = _edge(xT, yT, xB, yB, xM, yM) > 0
+        # depth plane, relative to vertex 0
+        ex1, ey1 = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
+        ex2, ey2 = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
+        dd1, dd2 = d[:, 1] - d[:, 0], d[:, 2] - d[:, 0]
+        den = ex1 * ey2 - ex2 * ey1
+        gx = (ey2 * dd1 - ey1 * dd2) / den
+        gy = (ex1 * dd2 - ex2 * dd1) / den
+        # rows whose centres lie in [yT, yB)
+        j0 = np.clip(np.ceil(yT - 0.5), 0, height).astype(np.intp)
+        j1 = np.clip(np.ceil(yB - 0.5), 0, height).astype(np.intp)
+        rows = np.maximum(j1 - j0, 0)
+        total_rows = int(rows.sum())
+        if total_rows == 0:
+            continue
+        # ---- spans: one per (triangle, row)
+        s_tri = np.repeat(np.arange(len(tri)), rows)
+        first = np.cumsum(rows) - rows
+        s_row = j0[s_tri] + (np.arange(total_rows) - first[s_tri])
+        yc = s_row + 0.5
+        upper = yc < yM[s_tri]
+        # short edge: T->M above the middle vertex, M->B below
+        sax = np.where(upper, xT[s_tri], xM[s_tri])
+        say = np.where(upper, yT[s_tri], yM[s_tri])
+        sbx = np.where(upper, xM[s_tri], xB[s_tri])
+        sby = np.where(upper, yM[s_tri], yB[s_tri])
+        lax, lay, lbx, lby = xT[s_tri], yT[s_tri], xB[s_tri], yB[s_tri]
+        ll = long_left[s_tri]
+        Lax, Lay, Lbx, Lby = (np.where(ll, a, b) for a, b in ((lax, sax), (lay, say), (lbx, sbx), (lby, sby)))
+        Rax, Ray, Rbx, Rby = (np.where(ll, b, a) for a, b in ((lax, sax), (lay, say), (lbx, sbx), (lby, sby)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xl = Lax + (yc - Lay) * ((Lbx - Lax) / (Lby - Lay))
+            xr = Rax + (yc - Ray) * ((Rbx - Rax) / (Rby - Ray))
+        xl = np.nan_to_num(xl, nan=0.0, posinf=width + 1.0, neginf=-1.0)
+        xr = np.nan_to_num(xr, nan=0.0, posinf=width + 1.0, neginf=-1.0)
+        # first inside column: centre on or right of the left edge (E >= 0)
+        i0 = np.ceil(np.clip(xl, -1.0, width + 1.0) - 0.5)
+        i0 -= _edge(Lax, Lay, Lbx, Lby, i0 - 0.5, yc) >= 0         # pixel i0-1 is inside too
+        i0 += _edge(Lax, Lay, Lbx, Lby, i0 + 0.5, yc) < 0          # pixel i0 is outside
+        # first outside column: centre on or right of the right edge (E >= 0)
+        i1 = np.ceil(np.clip(xr, -1.0, width + 1.0) - 0.5)
+        i1 += _edge(Rax, Ray, Rbx, Rby, i1 + 0.5, yc) < 0          # pixel i1 is still inside
+        i1 -= _edge(Rax, Ray, Rbx, Rby, i1 - 0.5, yc) >= 0         # pixel i1-1 is outside
+        i0 = np.clip(i0, 0, width).astype(np.intp)
+        i1 = np.clip(i1, 0, width).astype(np.intp)
+        cols = np.maximum(i1 - i0, 0)
+        n_spans += total_rows
+        # ---- fragments, in bounded batches of spans
+        ends = np.cumsum(cols)
+        n_total = int(ends[-1])
+        n_frags += n_total
+        if n_total == 0:
+            continue
+        s_face = (fid + start)[s_tri]
+        s_d0 = (d[:, 0][s_tri] + gx[s_tri] * (i0 + 0.5 - x[:, 0][s_tri]) + gy[s_tri] * (yc - y[:, 0][s_tri]))
+        s_gx = gx[s_tri]
+        s_pix0 = s_row * width + i0
+        cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
+        bounds = np.unique(np.concatenate([[0], cut, [len(cols)]]))
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            c = cols[a:b]
+            k = int(c.sum())
+            if k == 0:
+                continue
+            sp = np.repeat(np.arange(a, b), c)
+            local = np.arange(k) - np.repeat(np.cumsum(c) - c, c)
+            pix = s_pix0[sp] + local
+            dep = s_d0[sp] + s_gx[sp] * local
+            yield pix, s_face[sp], dep
+    yield RasterStats(faces_in=len(faces), faces_degenerate=n_deg, faces_culled=n_cull,
+                      spans=n_spans, fragments=n_frags)
+
+
+def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth: np.ndarray,
+              faces: np.ndarray, size, cull_back: bool = False, perspective: bool = False) -> GBuffer:
+    """Rasterize triangles into a ``GBuffer``.
+
+    Parameters
+    ----------
+    xy : (V, 2) float64
+        Raster coordinates (x right, y down, pixels).
+    depth01 : (V,) float64
+        Depth in [0, 1], affine in screen space; fragments outside [0, 1] are
+        clipped (the near and far planes).
+    inv_w : (V,) float64
+        1 / view depth (perspective) or ones (orthographic).
+    view_depth : (V,) float64
+        View-space depth, interpolated into ``GBuffer.depth``.
+    faces : (F, 3) int
+    size : (W, H)
+    cull_back : bool
+        Cull back faces (only for closed, consistently wound meshes with the
+        camera outside; everything else is drawn two-sided).
+    perspective : bool
+        Make the weights perspective-correct.
+
+    Returns
+    -------
+    GBuffer
+    """
+    width, height = size
+    faces = np.asarray(faces, dtype=np.intp)
+    zbuf = np.full(width * height, _EMPTY, dtype=np.uint64)
+    stats = None
+    for item in fragments(xy, depth01, faces, size, cull_back):
+        if isinstance(item, RasterStats):
+            stats = item
+            break
+        pix, face, dep = item
+        inside = (dep >= 0.0) & (dep <= 1.0)
+        if not inside.all():
+            pix, face, dep = pix[inside], face[inside], dep[inside]
+        # + 0.0 turns any -0.0 into +0.0: only non-negative floats order like their bits
+        bits = (dep.astype(np.float32) + np.float32(0.0)).view(np.uint32).astype(np.uint64)
+        key = (bits << np.uint64(32)) | face.astype(np.uint64)
+        np.minimum.at(zbuf, pix, key)
+    covered = zbuf != _EMPTY
+    pixel = np.flatnonzero(covered)
+    face = (zbuf[pixel] & _LOW32).astype(np.intp)
+    face_id = np.full(width * height, -1, dtype=np.int64)
+    face_id[pixel] = face
+    corners = np.ascontiguousarray(faces[face].T)              # (3, n)
+    # screen-space barycentrics at pixel centres, relative to corner 0 in float64
+    px = (pixel % width) + 0.5
+    py = (pixel // width) + 0.5
+    x0, y0 = xy[corners[0], 0], xy[corners[0], 1]
+    ex1, ey1 = xy[corners[1], 0] - x0, xy[corners[1], 1] - y0
+    ex2, ey2 = xy[corners[2], 0] - x0, xy[corners[2], 1] - y0
+    qx, qy = px - x0, py - y0
+    den = ex1 * ey2 - ex2 * ey1
+    w1 = (qx * ey2 - ex2 * qy) / den
+    w2 = (ex1 * qy - qx * ey1) / den
+    weights = np.stack([1.0 - w1 - w2, w1, w2])
+    np.maximum(weights, 0.0, out=weights)
+    weights /= weights.sum(axis=0)
+    if perspective:
+        # perspective-correct: weight_k * (1/w_k), renormalised (screen-linear 1/w)
+        weights *= inv_w[corners]
+        q = weights.sum(axis=0)
+        weights /= q
+        vdepth = 1.0 / q
+    else:
+        vdepth = np.einsum("kn,kn->n", weights, view_depth[corners])
+    depth = np.full(width * height, np.inf, dtype=np.float32)
+    depth[pixel] = vdepth
+    area2 = _face_area2(xy, faces)
+    face_sign = np.where(area2 > 0, -1.0, 1.0)
+    return GBuffer(face_id=face_id.reshape(height, width), depth=depth.reshape(height, width),
+                   pixel=pixel, face=face, corners=corners, weights=weights, face_sign=face_sign,
+                   xy=xy, inv_w=inv_w, faces=faces, perspective=perspective, stats=stats)
+
+
+def _face_area2(xy, faces):
+    x, y = xy[:, 0][faces], xy[:, 1][faces]
+    return (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])

@@ -1,0 +1,54 @@
+"""The analytic reference: the true surface ray-cast through the same pixel centres.
+
+The "analytic-normal render of the true surface" of the brief: each pixel
+centre's ray (``Camera.rays``) is intersected exactly with the analytic
+surface (``Surface.intersect``) and shaded with the exact normal there,
+I = max(0, N . L). Two-sided surfaces have their normal turned toward the
+viewer, as the rasterizer does for back-facing triangles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Reference", "render_reference"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference render.
+
+    Attributes
+    ----------
+    image : (H, W) float64 linear intensity, 0 where the surface is missed.
+    mask : (H, W) bool, pixels whose ray hits the surface.
+    normal : (H, W, 3) float64 exact unit normal at the hit (zero on misses).
+    depth : (H, W) float64 ray parameter at the hit (``inf`` on misses).
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    normal: np.ndarray
+    depth: np.ndarray
+
+
+def render_reference(surface, camera, light) -> Reference:
+    """Ray-cast ``surface`` with ``camera`` and shade it with the exact normals.
+
+    Parameters
+    ----------
+    surface : assets_gen.Surface
+    camera : meshshade.camera.Camera
+    light : (3,) float64, unit, toward the light.
+    """
+    h, w = camera.shape
+    origins, dirs = camera.rays()
+    t, n = surface.intersect(origins, dirs)
+    hit = np.isfinite(t)
+    facing = np.einsum("ij,ij->i", n, dirs) > 0
+    n[facing] *= -1.0                      # two-sided: face the viewer
+    intensity = np.where(hit, np.maximum(n @ np.asarray(light, dtype=np.float64), 0.0), 0.0)
+    return Reference(image=intensity.reshape(h, w), mask=hit.reshape(h, w), normal=n.reshape(h, w, 3),
+                     depth=t.reshape(h, w))

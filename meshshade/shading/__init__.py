@@ -1,0 +1,139 @@
+"""Shading modes: one registry of plug-ins, each a pure pass over the G-buffer.
+
+A mode is a function ``shade(gbuffer, context) -> ModeResult`` registered with
+the stages it needs. The pipeline plans from those needs, the CLI's choices
+come from the registry, and a new mode never touches the rasterizer.
+
+The registry is declarative (names, needs and descriptions here; the
+functions live in ``meshshade.shading.modes`` and import lazily), so listing
+modes for ``--help`` costs nothing.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+
+__all__ = ["ModeSpec", "ShadeContext", "ModeResult", "MODES", "mode_names", "resolve_modes", "get_shader"]
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    """A registered shading mode.
+
+    Attributes
+    ----------
+    name : str
+    needs : frozenset of str
+        Pipeline stages the mode consumes (e.g. ``"vertex-light"``).
+    per_pixel_normal : bool
+        Whether the mode has a per-pixel normal (Gouraud modes do not), so
+        ``normal_error_deg`` is defined.
+    function : str
+        Name of the function in ``meshshade.shading.modes``.
+    summary : str
+    """
+
+    name: str
+    needs: frozenset
+    per_pixel_normal: bool
+    function: str
+    summary: str
+
+
+@dataclass(frozen=True)
+class ShadeContext:
+    """Per-mesh inputs to every shading pass.
+
+    Attributes
+    ----------
+    light : (3,) float64
+        Unit direction *toward* the light (L in the article).
+    vertex_normals : (V, 3) float64, unit.
+    face_normals : (F, 3) float64, unit (zero for degenerate faces).
+    vertex_light : (V,) float64 or None
+        Unclipped N . L per vertex; present only when a Gouraud mode asked for it.
+    """
+
+    light: object
+    vertex_normals: object
+    face_normals: object
+    vertex_light: object = None
+
+
+@dataclass(frozen=True)
+class ModeResult:
+    """Output of one shading pass.
+
+    Attributes
+    ----------
+    name : str
+    image : (H, W) float64
+        Linear intensity, 0 on background.
+    values : (n,) float64
+        Intensity at the covered pixels (``GBuffer.pixel`` order).
+    normal : (n, 3) float64 or None
+        The per-pixel shading normal, for modes that have one.
+    diagnostics : dict
+        Counts of fallbacks taken (e.g. ``{"antiparallel_fallback": 0}``).
+    """
+
+    name: str
+    image: object
+    values: object
+    normal: object
+    diagnostics: dict = field(default_factory=dict)
+
+
+MODES: dict[str, ModeSpec] = {}
+
+
+def register(name: str, needs, per_pixel_normal: bool, function: str, summary: str) -> None:
+    """Add a mode to the registry."""
+    if name in MODES:
+        raise ValueError(f"shading mode {name!r} is already registered")
+    MODES[name] = ModeSpec(name, frozenset(needs), per_pixel_normal, function, summary)
+
+
+register("flat", {"face-normals"}, True, "shade_flat", "the face normal, constant per face")
+register("gouraud", {"vertex-light"}, False, "shade_gouraud",
+         "classic Gouraud: vertex intensities clipped at 0, then interpolated")
+register("gouraud-signed", {"vertex-light"}, False, "shade_gouraud_signed",
+         "the article's Gouraud: unclipped N.L interpolated, clipped per pixel")
+register("phong", {"vertex-normals", "face-normals"}, True, "shade_phong",
+         "Phong normal interpolation: components interpolated, then renormalised")
+register("slerp", {"vertex-normals", "face-normals", "scanline-params"}, True, "shade_slerp",
+         "equal-angle interpolation, scanline form (edges, then span)")
+
+
+def mode_names() -> list[str]:
+    """Registered mode names, in registration order."""
+    return list(MODES)
+
+
+def resolve_modes(modes) -> tuple[str, ...]:
+    """Validate a list of mode names (or ``"all"``), keeping order and dropping repeats.
+
+    Raises
+    ------
+    ValueError naming the unknown mode and the valid ones.
+    """
+    if isinstance(modes, str):
+        modes = [m.strip() for m in modes.split(",") if m.strip()]
+    out: list[str] = []
+    for m in modes:
+        names = mode_names() if m == "all" else [m]
+        for n in names:
+            if n not in MODES:
+                raise ValueError(f"unknown shading mode {n!r}; expected 'all' or any of {', '.join(MODES)}")
+            if n not in out:
+                out.append(n)
+    if not out:
+        raise ValueError(f"no shading mode given; expected 'all' or any of {', '.join(MODES)}")
+    return tuple(out)
+
+
+def get_shader(name: str):
+    """The shading function of a registered mode."""
+    spec = MODES[name]
+    return getattr(importlib.import_module("meshshade.shading.modes"), spec.function)
