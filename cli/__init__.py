@@ -1,0 +1,1 @@
+"""The ``meshshade`` command line (installed as the ``meshshade_cli`` package)."""

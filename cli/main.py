@@ -1,0 +1,167 @@
+"""``meshshade`` command line. It parses and validates, then calls the library.
+
+No rendering logic lives here. Logs and progress go to stderr; with
+``--json`` stdout carries nothing but the metrics document.
+
+Exit codes: 0 success, 2 bad input (one line, no traceback), 1 internal
+error (please report it).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from meshshade import __version__
+from meshshade.shading import MODES
+
+SHAPES = ("sphere", "cylinder", "sine", "sine2")
+NORMALS = ("analytic", "uniform", "area", "angle", "max")
+
+
+def _floats(name: str, text: str, n: int) -> tuple[float, ...]:
+    parts = [p for p in text.replace(" ", "").split(",")]
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise click.BadParameter(f"expected {n} comma-separated numbers like 1,2,3, got {text!r}",
+                                 param_hint=name) from None
+    if len(vals) != n:
+        raise click.BadParameter(f"expected {n} comma-separated numbers, got {len(vals)} in {text!r}",
+                                 param_hint=name)
+    return vals
+
+
+def _size(text: str) -> tuple[int, int]:
+    t = text.lower().strip()
+    parts = t.split("x")
+    try:
+        vals = [int(p) for p in parts]
+    except ValueError:
+        raise click.BadParameter(f"expected W or WxH in pixels (e.g. 512 or 640x480), got {text!r}",
+                                 param_hint="--size") from None
+    if len(vals) == 1:
+        vals = vals * 2
+    if len(vals) != 2 or min(vals) < 1:
+        raise click.BadParameter(f"expected W or WxH with positive integers (e.g. 640x480), got {text!r}",
+                                 param_hint="--size")
+    return vals[0], vals[1]
+
+
+class _Vec3(click.ParamType):
+    name = "X,Y,Z"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        return _floats(f"--{param.name}", value, 3)
+
+
+VEC3 = _Vec3()
+
+
+def _log(msg: str) -> None:
+    click.echo(msg, err=True)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="meshshade")
+def main():
+    """How wrong is each smooth-shading method, and what does accuracy cost in time?
+
+    Renders tessellated analytic shapes with flat, Gouraud, Phong and slerp
+    shading and scores each against an exact render of the true surface.
+    """
+
+
+@main.command()
+@click.argument("shape", type=click.Choice(SHAPES))
+@click.option("--facets", type=int, default=None, help="Tessellation density (sphere: segments around; "
+              "cylinder: facets around the circumference; sine: facets per period). Default per shape.")
+@click.option("--ico", is_flag=True, help="Icosphere instead of UV sphere; --facets is the subdivision level.")
+@click.option("--modes", default="all", show_default=True,
+              help=f"Comma-separated shading modes, or 'all': {', '.join(MODES)}.")
+@click.option("--normals", type=click.Choice(NORMALS), default="analytic", show_default=True,
+              help="Vertex normals: exact, or estimated with uniform, area, angle or Max weights.")
+@click.option("--size", default="512", show_default=True, help="Image size W or WxH, pixels.")
+@click.option("--light", type=VEC3, default=None, help="Direction toward the light. Default -1,1,1 (normalised).")
+@click.option("--camera", "projection", type=click.Choice(["orthographic", "perspective"]),
+              default="orthographic", show_default=True)
+@click.option("--eye", type=VEC3, default=None, help="Camera position (default: on +z, framing the shape).")
+@click.option("--target", type=VEC3, default=None, help="Point looked at (default: the shape's centre).")
+@click.option("--up", type=VEC3, default=None, help="Up vector (default 0,1,0).")
+@click.option("--height", type=float, default=None, help="Orthographic view height, world units.")
+@click.option("--fov", "fov_deg", type=float, default=None, help="Perspective vertical field of view, degrees.")
+@click.option("--no-scores", is_flag=True, help="Skip the reference render and all scores.")
+@click.option("--buffers", is_flag=True, help="Also write the G-buffer (gbuffer.npz).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output directory (default out/<shape>).")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics document to stdout.")
+@click.option("--explain", is_flag=True, help="Print the stages that would run, and why; render nothing.")
+def render(shape, facets, ico, modes, normals, size, light, projection, eye, target, up, height, fov_deg,
+           no_scores, buffers, out_dir, as_json, explain):
+    """Render SHAPE in the chosen modes and score each against the true surface."""
+    import json
+
+    from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest, plan
+
+    try:
+        req = RenderRequest(shape=shape, facets=facets, sphere_kind="ico" if ico else "uv", modes=modes,
+                            normals=normals, size=_size(size), light=light or DEFAULT_LIGHT,
+                            projection=projection, eye=eye, target=target, up=up, height=height,
+                            fov_deg=fov_deg, scores=not no_scores, buffers=buffers)
+        if explain:
+            for st in plan(req):
+                click.echo(f"{st.name:<22} {st.reason}")
+            if out_dir is not None or True:
+                click.echo(f"{'write':<22} files into {out_dir or f'out/{shape}'}")
+            return
+        from meshshade.output import write_outputs
+        from meshshade.pipeline import render as run
+
+        result = run(req)
+        doc = write_outputs(result, out_dir or f"out/{shape}")
+    except (ValueError, PermissionError, FileNotFoundError) as exc:
+        raise click.UsageError(str(exc)) from None
+    _log(_summary(doc, out_dir or f"out/{shape}"))
+    if as_json:
+        click.echo(json.dumps(doc, indent=2, allow_nan=False))
+
+
+def _fmt(v, spec):
+    if v is None:
+        return "-"
+    if isinstance(v, str):
+        return v
+    return format(v, spec)
+
+
+def _summary(doc: dict, out_dir: str) -> str:
+    sc = doc["scene"]
+    lines = [f"{sc['shape']} {sc['facets']} facets, {sc['triangles']} triangles, {sc['size'][0]}x{sc['size'][1]}, "
+             f"normals {sc['normals']}, {sc['camera']['projection']}",
+             f"{'mode':<15}{'PSNR':>8}{'PSNR surf':>11}{'SSIM':>8}{'SSIM surf':>11}{'max err':>9}"
+             f"{'normal err mean/max deg':>25}{'shade ms':>10}"]
+    for name, m in doc["modes"].items():
+        ne = m.get("normal_error_deg")
+        ne_s = f"{ne['mean']:.3f} / {ne['max']:.3f}" if ne else "-"
+        lines.append(f"{name:<15}{_fmt(m.get('psnr'), '8.2f'):>8}{_fmt(m.get('psnr_surface'), '.2f'):>11}"
+                     f"{_fmt(m.get('ssim'), '.4f'):>8}{_fmt(m.get('ssim_surface'), '.4f'):>11}"
+                     f"{_fmt(m.get('max_abs_error'), '.4f'):>9}{ne_s:>25}{m['time_s']['shade'] * 1e3:>10.2f}")
+    t = doc["time_s"]
+    lines.append("stage times (ms): " + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in t.items()))
+    lines.append(f"wrote {len(doc['files'])} files to {out_dir}/")
+    return "\n".join(lines)
+
+
+def entry() -> None:
+    """Console-script entry point with exit codes 0 / 2 / 1."""
+    try:
+        main(standalone_mode=True)
+    except SystemExit:
+        raise
+    except Exception as exc:  # an internal error: one line, and ask for a report
+        click.echo(f"meshshade: internal error: {type(exc).__name__}: {exc} "
+                   f"(please report this as a bug)", err=True)
+        sys.exit(1)

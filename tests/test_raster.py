@@ -1,0 +1,146 @@
+"""The vectorised scanline rasterizer against an independent per-pixel reference,
+plus coverage invariants (no gaps, no double hits, exact silhouettes)."""
+
+import numpy as np
+import pytest
+from scipy.ndimage import binary_fill_holes
+from scipy.spatial import ConvexHull
+
+from meshshade.raster import RasterStats, fragments, rasterize
+from reference_raster import random_dyadic_mesh, random_planar_triangulation, slow_rasterize
+
+
+def _raster(xy, depth, faces, w, h, cull=False):
+    ones = np.ones(len(xy))
+    return rasterize(xy, depth, ones, depth, faces, (w, h), cull_back=cull)
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("cull", [False, True])
+@pytest.mark.parametrize("grid", [1 / 256, 1 / 2])
+def test_matches_slow_reference_face_for_face(seed, cull, grid):
+    rng = np.random.default_rng(seed)
+    w, h = (37, 23) if seed % 2 else (24, 41)          # non-square, both orientations
+    xy, depth, faces = random_dyadic_mesh(rng, w, h, n_triangles=60)
+    # a half-pixel grid puts many pixel centres exactly on edges and vertices,
+    # so the fill rule's tie-breaking is compared too
+    xy = np.round(xy / grid) * grid
+    fast = _raster(xy, depth, faces, w, h, cull).face_id
+    slow = slow_rasterize(xy, depth, faces, w, h, cull_back=cull)
+    assert fast.shape == (h, w)
+    mismatch = np.argwhere(fast != slow)
+    assert mismatch.size == 0, f"{len(mismatch)} pixels differ, first at (row, col) {mismatch[:5].tolist()}"
+
+
+def test_ties_on_shared_edges_follow_top_left_rule():
+    # pixel centres lie exactly on the diagonal and on the square's sides
+    xy = np.array([[0.5, 0.5], [3.5, 0.5], [3.5, 3.5], [0.5, 3.5]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    depth = np.array([0.5] * 4)
+    fast = _raster(xy, depth, faces, 5, 5).face_id
+    slow = slow_rasterize(xy, depth, faces, 5, 5)
+    np.testing.assert_array_equal(fast, slow)
+    assert (fast >= 0).sum() == 9                       # 3x3 centres: top/left in, bottom/right out
+
+
+def _fragment_pixels(xy, depth, faces, size):
+    pix = []
+    for item in fragments(xy, depth, faces, size):
+        if isinstance(item, RasterStats):
+            break
+        pix.append(item[0])
+    return np.concatenate(pix) if pix else np.zeros(0, dtype=np.intp)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_planar_triangulation_one_fragment_per_pixel(seed):
+    rng = np.random.default_rng(100 + seed)
+    w, h = 53, 31
+    xy, depth, faces = random_planar_triangulation(rng, w, h, n_points=40)
+    pix = _fragment_pixels(xy, depth, faces, (w, h))
+    counts = np.bincount(pix, minlength=w * h)
+    assert counts.max() == 1, "double hit on a shared edge"
+    assert counts.min() == 1, "crack: a pixel inside the triangulation got no fragment"
+
+
+def test_planar_triangulation_non_dyadic_has_no_cracks():
+    # arbitrary float coordinates: ties are not exact any more, but shared edges must still agree
+    rng = np.random.default_rng(7)
+    pts = np.vstack([[[0, 0], [64, 0], [64, 48], [0, 48]], rng.uniform(0.1, [63.9, 47.9], (200, 2))])
+    from scipy.spatial import Delaunay
+
+    faces = Delaunay(pts).simplices
+    pix = _fragment_pixels(pts.astype(np.float64), np.full(len(pts), 0.5), faces, (64, 48))
+    counts = np.bincount(pix, minlength=64 * 48)
+    assert counts.min() == 1 and counts.max() == 1
+
+
+def _sphere_gbuffer(facets, size=(160, 120)):
+    from assets_gen import Sphere
+    from meshshade.camera import frame_camera
+
+    mesh = Sphere(1.0).tessellate(facets)
+    cam = frame_camera(np.zeros(3), 1.0, size)
+    p = cam.project(np.asarray(mesh.vertices))
+    g = rasterize(p.xy, p.depth01, p.inv_w, p.depth, np.asarray(mesh.faces), size, cull_back=True)
+    return g, cam, p, mesh
+
+
+@pytest.mark.parametrize("facets", [8, 16, 64])
+def test_closed_mesh_has_no_holes_inside_silhouette(facets):
+    g, *_ = _sphere_gbuffer(facets)
+    assert np.array_equal(binary_fill_holes(g.mask), g.mask)
+
+
+@pytest.mark.parametrize("facets", [8, 16, 32, 64, 128])
+def test_sphere_coverage_matches_projected_area(facets):
+    size = (400, 300)
+    g, cam, p, _ = _sphere_gbuffer(facets, size)
+    covered = g.mask.sum()
+    # the sphere is convex: its silhouette is the convex hull of the projected vertices
+    hull_area = ConvexHull(p.xy).volume
+    assert abs(covered - hull_area) / hull_area < 0.005
+    if facets >= 64:
+        r_px = size[1] / cam.height            # pixels per world unit, times radius 1
+        assert abs(covered - np.pi * r_px ** 2) / (np.pi * r_px ** 2) < 0.005
+
+
+def test_degenerate_triangles_draw_nothing():
+    xy = np.array([[1.0, 1.0], [9.0, 9.0], [5.0, 5.0], [3.0, 3.0], [3.0, 3.0], [8.0, 2.0]])
+    faces = np.array([[0, 1, 2], [3, 4, 5], [0, 0, 0]])    # collinear, duplicate vertex, point
+    g = _raster(xy, np.full(6, 0.5), faces, 12, 10)
+    assert not g.mask.any()
+    assert g.stats.faces_degenerate == 3
+
+
+def test_culling_drops_back_faces_only():
+    xy = np.array([[1.0, 1.0], [9.0, 1.0], [1.0, 8.0]])
+    front = np.array([[0, 2, 1]])     # D < 0 on the y-down raster
+    back = np.array([[0, 1, 2]])
+    d = np.full(3, 0.5)
+    assert _raster(xy, d, front, 12, 10, cull=True).mask.any()
+    assert not _raster(xy, d, back, 12, 10, cull=True).mask.any()
+    assert _raster(xy, d, back, 12, 10, cull=False).mask.any()
+
+
+def test_weights_are_barycentric_and_nonnegative():
+    rng = np.random.default_rng(3)
+    xy, depth, faces = random_dyadic_mesh(rng, 40, 30, n_triangles=30)
+    g = _raster(xy, depth, faces, 40, 30)
+    assert np.all(g.weights >= 0)
+    np.testing.assert_allclose(g.weights.sum(axis=0), 1.0, atol=1e-15)
+    # the weights reproduce the pixel centre from the corners
+    px = np.stack([g.pixel % 40 + 0.5, g.pixel // 40 + 0.5], axis=1)
+    rec = np.einsum("kn,knd->nd", g.weights, xy[g.corners])
+    np.testing.assert_allclose(rec, px, atol=1e-9)
+
+
+def test_batches_give_the_same_image(monkeypatch):
+    import meshshade.raster as raster
+
+    rng = np.random.default_rng(11)
+    xy, depth, faces = random_dyadic_mesh(rng, 40, 30, n_triangles=200)
+    whole = _raster(xy, depth, faces, 40, 30).face_id
+    monkeypatch.setattr(raster, "FACE_BATCH", 7)
+    monkeypatch.setattr(raster, "FRAGMENT_BATCH", 13)
+    np.testing.assert_array_equal(_raster(xy, depth, faces, 40, 30).face_id, whole)

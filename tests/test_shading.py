@@ -1,0 +1,153 @@
+"""Shading modes: per-face invariants, Duff's identity, the scanline decomposition,
+and the error ordering on the sphere."""
+
+import numpy as np
+import pytest
+
+from meshshade.pipeline import RenderRequest, render
+from meshshade.shading import MODES, resolve_modes
+from meshshade.shading.modes import scanline_parameters
+
+SMALL = (48, 32)     # non-square, so a swapped x and y is caught
+
+
+def _render(shape="sphere", facets=8, size=SMALL, **kw):
+    kw.setdefault("scores", False)
+    return render(RenderRequest(shape=shape, facets=facets, size=size, modes="all", **kw))
+
+
+CASES = [("sphere", 8), ("sphere", 16), ("cylinder", 8), ("sine", 4), ("sine2", 4)]
+
+
+@pytest.mark.parametrize("shape,facets", CASES)
+def test_flat_is_constant_per_face(shape, facets):
+    r = _render(shape, facets)
+    g, vals = r.gbuffer, r.modes["flat"].values
+    lo = np.full(len(g.faces), np.inf)
+    hi = np.full(len(g.faces), -np.inf)
+    np.minimum.at(lo, g.face, vals)
+    np.maximum.at(hi, g.face, vals)
+    drawn = np.isfinite(lo)
+    assert drawn.any()
+    assert np.all(hi[drawn] - lo[drawn] == 0.0)
+
+
+@pytest.mark.parametrize("shape,facets", CASES)
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_vertex_clipped_gouraud_stays_in_face_range(shape, facets, projection):
+    r = _render(shape, facets, projection=projection)
+    g = r.gbuffer
+    vi = np.maximum(r.mesh.vertex_normals @ np.array(r.request.light), 0.0)
+    corner = np.maximum(vi[g.corners] * g.face_sign[g.face], 0.0)   # (3, n); back faces are flipped
+    vals = r.modes["gouraud"].values
+    assert np.all(vals >= corner.min(axis=0) - 1e-15)
+    assert np.all(vals <= corner.max(axis=0) + 1e-15)
+
+
+def _lerp_length(r):
+    g = r.gbuffer
+    vn = np.asarray(r.mesh.vertex_normals)
+    lerp = np.einsum("kn,knd->nd", g.weights, vn[g.corners])
+    return np.linalg.norm(lerp, axis=1)
+
+
+@pytest.mark.parametrize("shape,facets", CASES + [("sine", 2)])
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_duff_identity_signed_gouraud(shape, facets, projection):
+    """Duff (1979): I_Phong = I_G / s exactly, for the article's signed Gouraud, where I_G > 0."""
+    r = _render(shape, facets, projection=projection)
+    s = _lerp_length(r)
+    ip, ig = r.modes["phong"].values, r.modes["gouraud-signed"].values
+    pos = ig > 0
+    assert pos.sum() > 10
+    np.testing.assert_allclose(ip[pos], ig[pos] / s[pos], rtol=0, atol=1e-12)
+    assert np.all(ip[~pos] == 0.0)                    # max(0, I_G / s) is 0 where I_G <= 0
+
+
+@pytest.mark.parametrize("shape,facets", CASES)
+def test_duff_bound_vertex_clipped_gouraud(shape, facets):
+    """For vertex-clipped Gouraud, I_Phong * s <= I_G everywhere, with equality on faces
+    that have no clipped vertex (NUMERICS.md). A low light makes some vertices clip."""
+    r = _render(shape, facets, light=(-1.0, 0.2, 0.35))
+    g = r.gbuffer
+    s = _lerp_length(r)
+    ip, ig = r.modes["phong"].values, r.modes["gouraud"].values
+    assert np.all(ip * s <= ig + 1e-12)
+    vl = (np.asarray(r.mesh.vertex_normals) @ np.array(r.request.light))[g.corners] * g.face_sign[g.face]
+    unclipped = np.all(vl >= 0, axis=0)
+    assert unclipped.sum() > 10 and (~unclipped).sum() > 0
+    np.testing.assert_allclose((ip * s)[unclipped], ig[unclipped], rtol=0, atol=1e-12)
+
+
+def test_scanline_decomposition_with_lerp_equals_barycentric():
+    """Phong's lerp is linear, so lerping along the edges and then the span reproduces
+    barycentric interpolation (NUMERICS.md); this checks the scanline parameters that
+    slerp uses, in both projections."""
+    for projection in ("orthographic", "perspective"):
+        r = _render("sphere", 8, size=(64, 40), projection=projection)
+        g = r.gbuffer
+        vn = np.asarray(r.mesh.vertex_normals)
+        ends, u, v, s = scanline_parameters(g)
+        e1 = (1 - u)[:, None] * vn[ends[0]] + u[:, None] * vn[ends[1]]
+        e2 = (1 - v)[:, None] * vn[ends[2]] + v[:, None] * vn[ends[3]]
+        walk = (1 - s)[:, None] * e1 + s[:, None] * e2
+        bary = np.einsum("kn,knd->nd", g.weights, vn[g.corners])
+        np.testing.assert_allclose(walk, bary, atol=1e-9)
+
+
+def test_slerp_steps_in_equal_angles_along_sine_rows():
+    """On the extruded sine sheet every row is the article's 1D case: slerp between the
+    two vertex normals of the facet, in equal angles of x."""
+    from assets_gen import SineSheet
+
+    surf = SineSheet()
+    r = render(RenderRequest(shape="sine", facets=4, size=(64, 16), modes=("slerp",), scores=False,
+                             height=2.0 * 16 / 64 * 1.1))
+    g = r.gbuffer
+    n = r.modes["slerp"].normal
+    cam = r.camera
+    w = cam.size[0]
+    x_world = ((g.pixel % w) + 0.5) / w * cam.height * cam.aspect - cam.height * cam.aspect / 2
+    lam = surf.wavelength
+    x0 = -lam / 2
+    k = np.floor((x_world - x0) / (lam / 4))
+    xa = x0 + k * lam / 4
+    t = (x_world - xa) / (lam / 4)
+    na = surf.normal(np.stack([xa, 0 * xa, 0 * xa], 1))
+    nb = surf.normal(np.stack([xa + lam / 4, 0 * xa, 0 * xa], 1))
+    ang_a = np.arctan2(na[:, 0], na[:, 2])
+    ang_b = np.arctan2(nb[:, 0], nb[:, 2])
+    ang = np.arctan2(n[:, 0], n[:, 2])
+    ok = (t > 1e-6) & (t < 1 - 1e-6)
+    np.testing.assert_allclose(ang[ok], ((1 - t) * ang_a + t * ang_b)[ok], atol=1e-9)
+
+
+def test_sphere_16_facets_psnr_ordering():
+    r = render(RenderRequest(shape="sphere", facets=16, size=(256, 256), modes="all"))
+    p = {m: r.scores[m].psnr_surface for m in r.modes}
+    assert p["flat"] < p["gouraud"] < p["phong"]
+    assert abs(p["slerp"] - p["phong"]) < 0.5
+
+
+def test_only_requested_modes_are_shaded():
+    r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("phong",), scores=False))
+    assert list(r.modes) == ["phong"]
+    names = [s.name for s in r.plan]
+    assert "vertex-light" not in names and "reference" not in names and "weights:perspective" not in names
+    assert "vertex-light" not in r.time_s
+
+
+def test_registry_drives_mode_names():
+    assert resolve_modes("all") == tuple(MODES)
+    with pytest.raises(ValueError, match="unknown shading mode 'foo'; expected 'all' or any of flat"):
+        resolve_modes("phong,foo")
+
+
+def test_back_faces_of_open_sheet_are_flipped_toward_viewer():
+    # view the sine sheet from below: every triangle is back-facing, and is lit as seen from -z
+    r = render(RenderRequest(shape="sine", facets=8, size=SMALL, modes="all", eye=(0, 0, -5),
+                             light=(0.3, 0.2, -1.0)))
+    g = r.gbuffer
+    assert np.all(g.face_sign[g.face] == -1)
+    assert not r.diagnostics["back_face_culling"]
+    assert r.scores["phong"].psnr_surface > 30
