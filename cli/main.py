@@ -65,7 +65,27 @@ def _log(msg: str) -> None:
     click.echo(msg, err=True)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _OneLineErrors(click.Group):
+    """A group whose errors are one line on stderr: exit 2 for bad input, 1 for internal errors."""
+
+    def main(self, *args, **kwargs):
+        kwargs["standalone_mode"] = False
+        try:
+            rv = super().main(*args, **kwargs)
+        except click.ClickException as exc:            # bad input (UsageError, BadParameter, ...)
+            click.echo(f"meshshade: error: {exc.format_message()}", err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("meshshade: aborted", err=True)
+            sys.exit(1)
+        except Exception as exc:                      # a bug: one line, and ask for a report
+            click.echo(f"meshshade: internal error: {type(exc).__name__}: {exc} "
+                       "(please report this as a bug)", err=True)
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+@click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="meshshade")
 def main():
     """How wrong is each smooth-shading method, and what does accuracy cost in time?
@@ -76,7 +96,7 @@ def main():
 
 
 @main.command()
-@click.argument("shape", type=click.Choice(SHAPES))
+@click.argument("shape", metavar="SHAPE", type=click.Choice(SHAPES))
 @click.option("--facets", type=int, default=None, help="Tessellation density (sphere: segments around; "
               "cylinder: facets around the circumference; sine: facets per period). Default per shape.")
 @click.option("--ico", is_flag=True, help="Icosphere instead of UV sphere; --facets is the subdivision level.")
@@ -114,8 +134,7 @@ def render(shape, facets, ico, modes, normals, size, light, projection, eye, tar
         if explain:
             for st in plan(req):
                 click.echo(f"{st.name:<22} {st.reason}")
-            if out_dir is not None or True:
-                click.echo(f"{'write':<22} files into {out_dir or f'out/{shape}'}")
+            click.echo(f"{'write':<22} images, error images and metrics.json into {out_dir or f'out/{shape}'}")
             return
         from meshshade.output import write_outputs
         from meshshade.pipeline import render as run
@@ -156,12 +175,5 @@ def _summary(doc: dict, out_dir: str) -> str:
 
 
 def entry() -> None:
-    """Console-script entry point with exit codes 0 / 2 / 1."""
-    try:
-        main(standalone_mode=True)
-    except SystemExit:
-        raise
-    except Exception as exc:  # an internal error: one line, and ask for a report
-        click.echo(f"meshshade: internal error: {type(exc).__name__}: {exc} "
-                   f"(please report this as a bug)", err=True)
-        sys.exit(1)
+    """Console-script entry point: exit 0 on success, 2 on bad input, 1 on internal errors."""
+    main(prog_name="meshshade")

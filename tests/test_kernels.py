@@ -1,0 +1,112 @@
+"""Interpolation kernels: properties with hypothesis, and accuracy at the hard angles."""
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from meshshade.kernels import angle_between, lerp_length, normalize, slerp
+
+unit_vec = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(
+    lambda v: 0.1 < math.sqrt(sum(x * x for x in v)))
+
+
+def _u(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+def _perturbed(p, eps, rng_vec):
+    """A unit vector at about angle eps from p (eps may be tiny, or near pi for -p)."""
+    w = np.cross(p, _u(rng_vec))
+    if np.linalg.norm(w) < 1e-3:                     # rng_vec parallel to p: any other axis
+        w = np.cross(p, [1.0, 0, 0] if abs(p[0]) < 0.9 else [0, 1.0, 0])
+    w = w / np.linalg.norm(w)
+    return math.cos(eps) * p + math.sin(eps) * w
+
+
+@given(unit_vec, unit_vec, st.floats(0, 1))
+def test_slerp_unit_finite_endpoints(a, b, t):
+    p, r = _u(a)[None], _u(b)[None]
+    fb = _u(np.cross(p[0], r[0]) + [1e-3, 2e-3, 1.0])[None]
+    q, _ = slerp(p, r, np.array([t]), fb)
+    assert np.all(np.isfinite(q))
+    assert abs(np.linalg.norm(q) - 1) < 1e-14
+    q0, _ = slerp(p, r, np.array([0.0]), fb)
+    q1, _ = slerp(p, r, np.array([1.0]), fb)
+    np.testing.assert_allclose(q0, p, atol=1e-12)
+    if np.linalg.norm(p + r) > 1e-6:        # at the antiparallel fallback the far end is still R
+        np.testing.assert_allclose(q1, r, atol=1e-12)
+
+
+@given(unit_vec, unit_vec, st.floats(0, 1))
+def test_slerp_steps_in_equal_angles(a, b, t):
+    p, r = _u(a)[None], _u(b)[None]
+    theta = angle_between(p, r)[0]
+    if math.pi - theta < 1e-3:
+        return                               # ill-conditioned near pi (NUMERICS.md); tested for finiteness
+    q, _ = slerp(p, r, np.array([t]), p)
+    assert abs(angle_between(p, q)[0] - t * theta) < 1e-9
+    assert abs(angle_between(q, r)[0] - (1 - t) * theta) < 1e-9
+
+
+@given(unit_vec, unit_vec, st.floats(-12, -6), st.floats(0, 1))
+def test_slerp_nearly_parallel_equals_normalised_lerp(a, b, log_eps, t):
+    p = _u(a)
+    r = _perturbed(p, 10.0 ** log_eps, b)
+    q, _ = slerp(p[None], r[None], np.array([t]), p[None])
+    lerp = (1 - t) * p + t * r
+    np.testing.assert_allclose(q[0], lerp / np.linalg.norm(lerp), atol=2e-15, rtol=0)
+
+
+def test_slerp_antiparallel_uses_face_normal_arc():
+    p = np.array([[1.0, 0, 0]])
+    r = -p
+    fb = np.array([[0.0, 0, 1]])
+    q, anti = slerp(p, r, np.array([0.5]), fb)
+    assert anti.all()
+    np.testing.assert_allclose(q, fb, atol=1e-15)
+
+
+def test_slerp_continuous_near_pi():
+    p = np.array([1.0, 0, 0])
+    out = []
+    for eps in 10.0 ** -np.arange(1, 12, 0.5):
+        r = _perturbed(p, math.pi - eps, [0, 0, 1])
+        q, _ = slerp(p[None], r[None], np.array([0.5]), np.array([[0.0, 0, 1]]))
+        out.append(q[0])
+    out = np.array(out)
+    assert np.all(np.isfinite(out))
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1, atol=1e-14)
+
+
+def test_angle_accurate_near_zero_and_pi():
+    p = np.array([[1.0, 0, 0]])
+    for eps in (1e-15, 1e-12, 1e-9, 1e-6):
+        r = np.array([[math.cos(eps), math.sin(eps), 0]])
+        assert abs(angle_between(p, r)[0] - eps) <= 1e-15 * eps + 1e-30
+        np.testing.assert_allclose(angle_between(p, -r)[0], math.pi - eps, rtol=0, atol=1e-15)
+
+
+@given(st.floats(-150, 150), unit_vec)
+def test_normalize_any_magnitude(log_mag, a):
+    v = _u(a) * 10.0 ** log_mag
+    u, bad = normalize(v[None])
+    assert not bad.any()
+    np.testing.assert_allclose(u[0], _u(a), atol=1e-15)
+
+
+def test_normalize_zero_takes_fallback():
+    u, bad = normalize(np.zeros((2, 3)), fallback=np.array([0.0, 0, 1]))
+    assert bad.all()
+    np.testing.assert_array_equal(u, [[0, 0, 1], [0, 0, 1]])
+
+
+def test_lerp_length_zero_only_at_pi():
+    """s(1/2, theta) = cos(theta/2): zero at theta = pi, not pi/2 as the article's
+    Figure 8 caption says."""
+    assert abs(lerp_length(0.5, math.pi)) < 1e-8
+    np.testing.assert_allclose(lerp_length(0.5, math.pi / 2), math.cos(math.pi / 4))
+    p, r = np.array([1.0, 0, 0]), np.array([0.0, 1, 0])
+    np.testing.assert_allclose(np.linalg.norm(0.5 * p + 0.5 * r), lerp_length(0.5, math.pi / 2))

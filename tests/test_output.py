@@ -1,0 +1,145 @@
+"""Files and the command line: EXR read-back, JSON purity, manifest, explain, errors."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import OpenImageIO as oiio
+import pytest
+from click.testing import CliRunner
+
+from meshshade.output import srgb_encode, write_outputs
+from meshshade.pipeline import RenderRequest, render
+from meshshade_cli.main import main
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    out = tmp_path_factory.mktemp("render")
+    res = render(RenderRequest(shape="sphere", facets=8, size=(48, 32), modes="all", buffers=True))
+    doc = write_outputs(res, out)
+    return res, doc, out
+
+
+def _read(path):
+    inp = oiio.ImageInput.open(str(path))
+    spec = inp.spec()
+    data = inp.read_image(oiio.FLOAT)
+    fmt = spec.format
+    inp.close()
+    return data, list(spec.channelnames), fmt
+
+
+def test_exr_is_float32_and_equals_memory(rendered):
+    res, _, out = rendered
+    for name, mode in res.modes.items():
+        data, channels, fmt = _read(out / f"{name}.exr")
+        assert fmt == oiio.FLOAT
+        assert data.shape == (32, 48, 2)
+        y = data[..., channels.index("Y")]
+        a = data[..., channels.index("A")]
+        np.testing.assert_array_equal(y, mode.image.astype(np.float32))
+        np.testing.assert_array_equal(a, res.gbuffer.mask.astype(np.float32))
+    data, channels, _ = _read(out / "reference.exr")
+    np.testing.assert_array_equal(data[..., channels.index("Y")], res.reference.image.astype(np.float32))
+
+
+def test_png_is_srgb_of_clipped_linear(rendered):
+    res, _, out = rendered
+    inp = oiio.ImageInput.open(str(out / "phong.png"))
+    png = inp.read_image(oiio.UINT8)[..., 0]
+    inp.close()
+    np.testing.assert_array_equal(png, srgb_encode(res.modes["phong"].image))
+    # sRGB reference values (IEC 61966-2-1): 0.5 linear -> 188, 0.0031308 -> 10
+    np.testing.assert_array_equal(srgb_encode(np.array([0.0, 0.0031308, 0.5, 1.0, 2.0])), [0, 10, 188, 255, 255])
+
+
+def test_manifest_lists_exactly_the_written_files(rendered):
+    _, doc, out = rendered
+    on_disk = sorted(p.name for p in out.iterdir())
+    assert doc["files"] == on_disk
+    for m in ("flat", "gouraud", "gouraud-signed", "phong", "slerp"):
+        assert {f"{m}.exr", f"{m}.png", f"error_{m}.png"} <= set(doc["files"])
+    assert "gbuffer.npz" in doc["files"]
+    g = np.load(out / "gbuffer.npz")
+    np.testing.assert_array_equal(g["face_id"], rendered[0].gbuffer.face_id)
+
+
+def test_metrics_document_fields(rendered):
+    res, doc, out = rendered
+    disk = json.loads((out / "metrics.json").read_text())
+    assert disk == doc
+    sc = doc["scene"]
+    assert (sc["triangles"], sc["vertices"], sc["size"]) == (len(res.mesh.faces), len(res.mesh.vertices), [48, 32])
+    cam = sc["camera"]
+    assert cam["projection"] == "orthographic" and "height" in cam
+    assert np.asarray(cam["view_matrix"]).shape == (4, 4)
+    assert doc["modes"]["gouraud"]["normal_error_deg"] is None
+    assert doc["modes"]["phong"]["normal_error_deg"]["max"] >= doc["modes"]["phong"]["normal_error_deg"]["mean"]
+    assert set(doc["time_s"]) >= {"tessellate", "normals", "rasterize", "reference", "scores", "write", "total"}
+    assert doc["plan"][0] == "tessellate" and doc["plan"][-1] == "write"
+
+
+def test_camera_json_reproduces_the_view(rendered):
+    """Another renderer can rebuild the projection from the JSON camera alone."""
+    res, doc, _ = rendered
+    cam = doc["scene"]["camera"]
+    v = np.c_[res.mesh.vertices, np.ones(len(res.mesh.vertices))]
+    clip = v @ np.asarray(cam["view_matrix"]).T @ np.asarray(cam["projection_matrix"]).T
+    ndc = clip[:, :2] / clip[:, 3:]
+    w, h = cam["size"]
+    xy = np.c_[(ndc[:, 0] + 1) * w / 2, (1 - ndc[:, 1]) * h / 2]
+    np.testing.assert_allclose(xy, res.camera.project(res.mesh.vertices).xy, atol=1e-9)
+
+
+def test_identical_images_give_inf_psnr_as_string():
+    from meshshade.output import to_json_safe
+
+    doc = to_json_safe({"psnr": math.inf, "x": [math.nan, np.float64(1.5)]})
+    assert doc == {"psnr": "inf", "x": [None, 1.5]}
+    json.dumps(doc, allow_nan=False)
+
+
+def test_cli_json_stdout_is_only_json(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "meshshade", "render", "sine", "--facets", "4", "--size", "40x24",
+                           "--out", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)              # the whole of stdout parses as one document
+    assert doc["scene"]["shape"] == "sine"
+    assert "PSNR" in proc.stderr                # the summary went to stderr
+
+
+def test_cli_explain_renders_nothing(tmp_path):
+    r = CliRunner().invoke(main, ["render", "sphere", "--modes", "phong", "--explain", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 0
+    assert "shade:phong" in r.stdout and "shade:flat" not in r.stdout and "vertex-light" not in r.stdout
+    assert not (tmp_path / "x").exists()
+    r = CliRunner().invoke(main, ["render", "sphere", "--camera", "perspective", "--no-scores", "--explain"])
+    assert "weights:perspective" in r.stdout and "reference" not in r.stdout
+
+
+@pytest.mark.parametrize("args,message", [
+    (["cube"], "Invalid value for 'SHAPE'"),
+    (["sphere", "--modes", "phong,toon"], "unknown shading mode 'toon'"),
+    (["sphere", "--size", "0x5"], "expected W or WxH with positive integers"),
+    (["sphere", "--size", "big"], "expected W or WxH in pixels"),
+    (["sphere", "--light", "0,0,0"], "light direction must not be zero"),
+    (["sphere", "--light", "1,2"], "expected 3 comma-separated numbers"),
+    (["sphere", "--facets", "7"], "facets must be even"),
+    (["sphere", "--eye", "0,0,0"], "eye and target must differ"),
+    (["sphere", "--up", "0,0,1"], "must not be parallel to the view direction"),
+])
+def test_cli_bad_input_exit_2_one_line(args, message, tmp_path):
+    r = CliRunner().invoke(main, ["render", *args, "--out", str(tmp_path)])
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_perspective_behind_camera_is_refused(tmp_path):
+    r = CliRunner().invoke(main, ["render", "sphere", "--camera", "perspective", "--eye", "0,0,0.5",
+                                  "--out", str(tmp_path)])
+    assert r.exit_code == 2
+    assert "behind the perspective camera's near plane" in r.stderr
