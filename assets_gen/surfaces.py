@@ -113,6 +113,9 @@ class Sphere(Surface):
         r = self.radius
         return np.full(3, -r), np.full(3, r)
 
+    def bounding_sphere(self):
+        return np.zeros(3), float(self.radius)
+
     def normal(self, points: np.ndarray) -> np.ndarray:
         """Exact unit normals (N, 3) float64 at ``points`` (N, 3): p / |p|."""
         return _unit(np.asarray(points, dtype=np.float64))
@@ -184,7 +187,10 @@ class Sphere(Surface):
         top = np.stack([np.full(seg, north), idx[0], nxt[0]], axis=1)
         bot = np.stack([np.full(seg, south), nxt[-1], idx[-1]], axis=1)
         a, b, c, d = idx[:-1], nxt[:-1], idx[1:], nxt[1:]
-        quads = np.concatenate([np.stack([a, c, d], -1).reshape(-1, 3), np.stack([a, d, b], -1).reshape(-1, 3)])
+        # each quad is split along its b-c diagonal; the other diagonal changes
+        # Gouraud's error by 1-3 dB (and Phong's hardly), and this one matches the
+        # independent measurements in NUMERICS.md
+        quads = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)])
         faces = np.concatenate([top, quads, bot]).astype(np.int64)
         v = unit * self.radius
         faces = _orient_outward(v, faces, v[faces].mean(axis=1))
@@ -219,6 +225,9 @@ class Cylinder(Surface):
     def bounds(self):
         r, h = self.radius, self.height / 2
         return np.array([-r, -h, -r]), np.array([r, h, r])
+
+    def bounding_sphere(self):
+        return np.zeros(3), float(math.hypot(self.radius, self.height / 2))
 
     def normal(self, points: np.ndarray) -> np.ndarray:
         """Exact unit normals (N, 3) float64: radial on the side, +-y on the caps.

@@ -151,3 +151,21 @@ def test_back_faces_of_open_sheet_are_flipped_toward_viewer():
     assert np.all(g.face_sign[g.face] == -1)
     assert not r.diagnostics["back_face_culling"]
     assert r.scores["phong"].psnr_surface > 30
+
+
+# Surface-mask PSNR (dB) of a UV sphere, poles on y, analytic normals, light (-1, 1, 1)/sqrt(3),
+# at 256x256, measured by an independent slow renderer (../shared/NUMERICS.md, "Convergence").
+INDEPENDENT_PSNR = {
+    8: {"flat": 16.9, "gouraud": 22.2, "phong": 26.5, "slerp": 26.6},
+    16: {"flat": 22.7, "gouraud": 31.4, "phong": 36.6, "slerp": 36.6},
+    32: {"flat": 28.7, "gouraud": 40.8, "phong": 47.0, "slerp": 47.0},
+}
+
+
+@pytest.mark.parametrize("facets", sorted(INDEPENDENT_PSNR))
+def test_sphere_psnr_matches_independent_renderer(facets):
+    r = render(RenderRequest(shape="sphere", facets=facets, size=(256, 256),
+                             modes=("flat", "gouraud", "phong", "slerp")))
+    for mode, expect in INDEPENDENT_PSNR[facets].items():
+        # the table is rounded to 0.1 dB
+        assert abs(r.scores[mode].psnr_surface - expect) < 0.1, (mode, r.scores[mode].psnr_surface, expect)
