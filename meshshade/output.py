@@ -95,11 +95,13 @@ def write_error_images(out_dir: Path, errors: dict, surface_mask: np.ndarray, mi
     """Colour-mapped |mode - reference|, one PNG per mode, all on one scale.
 
     The scale runs from 0 to the largest error over the surface mask among
-    all modes, and a colour bar on each image shows it. Pixels covered by
+    all modes, with a square-root colour ramp so small errors stay visible,
+    and a colour bar on each image shows it. Background is dark grey. Pixels covered by
     only one of the mesh and the true surface (the silhouette mismatch, an
     O(1) error of coverage rather than of shading) are drawn magenta.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import PowerNorm
     from matplotlib.figure import Figure
 
     vmax = max((float(np.max(e[surface_mask])) if surface_mask.any() else 0.0) for e in errors.values())
@@ -111,7 +113,8 @@ def write_error_images(out_dir: Path, errors: dict, surface_mask: np.ndarray, mi
         FigureCanvasAgg(fig)
         ax = fig.add_axes((0.03, 0.08, 0.78, 0.84))
         img = np.ma.masked_where(~surface_mask, err)
-        im = ax.imshow(img, cmap="inferno", vmin=0.0, vmax=vmax, interpolation="nearest")
+        ax.set_facecolor("0.25")
+        im = ax.imshow(img, cmap="inferno", norm=PowerNorm(0.5, vmin=0.0, vmax=vmax), interpolation="nearest")
         if mismatch.any():
             overlay = np.zeros((h, w, 4))
             overlay[mismatch] = (1.0, 0.0, 1.0, 1.0)
@@ -120,7 +123,7 @@ def write_error_images(out_dir: Path, errors: dict, surface_mask: np.ndarray, mi
         ax.set_yticks([])
         ax.set_title(f"|{name} - reference|  (magenta: silhouette mismatch)", fontsize=9)
         cax = fig.add_axes((0.84, 0.08, 0.04, 0.84))
-        fig.colorbar(im, cax=cax, label="absolute intensity error (shared scale)")
+        fig.colorbar(im, cax=cax, label="|error|, linear intensity (scale shared by all modes)")
         path = out_dir / f"error_{name}.png"
         with _atomic(path) as tmp:
             fig.savefig(tmp, format="png")

@@ -235,6 +235,8 @@ def render(request: RenderRequest) -> RenderResult:
     from .normals import estimate_vertex_normals, face_normals, is_closed, winding_number
     from .raster import rasterize
 
+    import trimesh  # noqa: F401  (imported before the clock: ~0.4 s cold, not a tessellation cost)
+
     stages = plan(request)
     names = {s.name for s in stages}
     clock = _Clock()
