@@ -1,0 +1,93 @@
+"""Estimated vertex normals: weightings, welding, fallbacks, closedness."""
+
+import numpy as np
+import pytest
+
+from assets_gen import Cylinder, Sphere
+from meshshade.kernels import angle_between
+from meshshade.normals import WEIGHTINGS, estimate_vertex_normals, is_closed, weld, winding_number
+from meshshade.pipeline import RenderRequest, render
+
+
+def _unwelded(mesh):
+    """Give every face its own three vertices: seams and poles fully split."""
+    v = np.asarray(mesh.vertices)[np.asarray(mesh.faces).ravel()]
+    return v, np.arange(len(v)).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_welding_makes_split_meshes_agree(weighting):
+    m = Sphere().tessellate(12)
+    welded, _ = estimate_vertex_normals(m.vertices, m.faces, weighting)
+    v, f = _unwelded(m)
+    split, _ = estimate_vertex_normals(v, f, weighting)
+    np.testing.assert_allclose(split, welded[np.asarray(m.faces).ravel()], atol=1e-12)
+
+
+def test_max_weights_are_exact_on_a_sphere():
+    # Nelson Max (1999): exact for any tessellation of a sphere, irregular ones included
+    rng = np.random.default_rng(0)
+    from scipy.spatial import ConvexHull
+
+    pts = rng.normal(size=(300, 3))
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    faces = ConvexHull(pts).simplices
+    tri = pts[faces]
+    outward = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri.mean(1)) > 0
+    faces = np.where(outward[:, None], faces, faces[:, ::-1])
+    n, _ = estimate_vertex_normals(pts, faces, "max")
+    assert np.max(angle_between(n, pts)) < 1e-12
+    a, _ = estimate_vertex_normals(pts, faces, "area")
+    assert np.max(angle_between(a, pts)) > 1e-3            # the others are not exact here
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_estimated_normals_approach_analytic(weighting):
+    err = []
+    for facets in (8, 32):
+        m = Sphere().tessellate(facets)
+        n, _ = estimate_vertex_normals(m.vertices, m.faces, weighting)
+        err.append(np.degrees(angle_between(n, m.vertices)).max())
+    assert err[1] < err[0] / 3 or err[1] < 1e-12         # Max's weights are exact on both
+
+
+def test_estimation_never_accumulates():
+    m = Sphere().tessellate(8)
+    a, _ = estimate_vertex_normals(m.vertices, m.faces, "angle")
+    b, _ = estimate_vertex_normals(m.vertices, m.faces, "angle")
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_fin_and_degenerate_faces_fall_back_without_nan(weighting):
+    # a 180-degree fold: two triangles on the same three points with opposite windings,
+    # plus a zero-area triangle and a duplicate-vertex one
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 0], [3, 3, 0], [4, 4, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 1], [3, 4, 5], [3, 3, 4]])
+    n, fallbacks = estimate_vertex_normals(v, f, weighting)
+    assert np.all(np.isfinite(n))
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0)
+    assert fallbacks >= 3
+
+
+def test_cli_reports_normal_error_for_estimated_normals():
+    r = render(RenderRequest(shape="sphere", facets=8, size=(32, 32), normals="angle"))
+    assert 0 < r.normals_error_deg["mean"] <= r.normals_error_deg["max"] < 20
+    assert "normals:angle" in [s.name for s in r.plan]
+
+
+def test_closed_and_winding():
+    s = Sphere().tessellate(8)
+    assert is_closed(s.vertices, s.faces)
+    assert not is_closed(s.vertices, np.asarray(s.faces)[:, ::-1])       # inside out
+    assert not is_closed(s.vertices, np.asarray(s.faces)[1:])             # a hole
+    assert is_closed(*[np.asarray(a) for a in (Cylinder().tessellate(6).vertices, Cylinder().tessellate(6).faces)])
+    assert abs(winding_number(np.zeros(3), s.vertices, s.faces) - 1) < 1e-9
+    assert abs(winding_number(np.array([0, 0, 3.0]), s.vertices, s.faces)) < 1e-9
+
+
+def test_weld_is_relative_to_scale():
+    for scale in (1e-8, 1.0, 1e8):
+        v = np.array([[0, 0, 0], [1, 0, 0], [1 + 1e-13, 0, 0], [0, 1, 0]]) * scale
+        ids = weld(v)
+        assert ids[1] == ids[2] and len(set(ids.tolist())) == 3
