@@ -51,8 +51,14 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     lo, hi = v.min(axis=0), v.max(axis=0)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     q = np.round((v - lo) / (diag * rel_tol)).astype(np.int64)
-    _, ids = np.unique(q, axis=0, return_inverse=True)
-    return ids.reshape(-1).astype(np.intp)
+    # group equal rows with one lexsort (much faster than np.unique(axis=0))
+    order = np.lexsort((q[:, 2], q[:, 1], q[:, 0]))
+    qs = q[order]
+    new = np.ones(len(v), dtype=bool)
+    new[1:] = np.any(qs[1:] != qs[:-1], axis=1)
+    ids = np.empty(len(v), dtype=np.intp)
+    ids[order] = np.cumsum(new) - 1
+    return ids
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -146,17 +152,17 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     f = np.asarray(faces, dtype=np.intp)
     if len(f) == 0:
         return False
-    ids = weld(vertices)[f]
-    a = ids.reshape(-1)
-    b = np.roll(ids, -1, axis=1).reshape(-1)
+    welded = weld(vertices)
+    n = int(welded.max()) + 1
+    ids = welded[f]
+    a = ids.reshape(-1).astype(np.int64)
+    b = np.roll(ids, -1, axis=1).reshape(-1).astype(np.int64)
     if np.any(a == b):
         return False
-    directed = np.stack([a, b], axis=1)
-    _, counts = np.unique(directed, axis=0, return_counts=True)
-    if np.any(counts != 1):
+    directed = np.sort(a * n + b)                 # edges packed into one int64 key
+    if np.any(directed[1:] == directed[:-1]):     # an edge used twice in the same direction
         return False
-    undirected = np.sort(directed, axis=1)
-    _, ucounts = np.unique(undirected, axis=0, return_counts=True)
+    _, ucounts = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_counts=True)
     if np.any(ucounts != 2):
         return False
     tri = np.asarray(vertices, dtype=np.float64)[f]

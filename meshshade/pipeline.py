@@ -64,6 +64,9 @@ class RenderRequest:
         Compute the reference and the scores.
     buffers : bool
         Also write the G-buffer.
+    max_memory : int, optional
+        Refuse renders estimated to need more bytes than this (default:
+        ``MemAvailable``). Checked before anything is allocated.
     """
 
     shape: str = "sphere"
@@ -82,6 +85,7 @@ class RenderRequest:
     fov_deg: float | None = None
     scores: bool = True
     buffers: bool = False
+    max_memory: int | None = None
 
     def __post_init__(self):
         from assets_gen import SHAPES
@@ -108,6 +112,8 @@ class RenderRequest:
             raise ValueError(f"height must be a positive number of world units, got {self.height!r}")
         if self.fov_deg is not None and not (0 < self.fov_deg < 180):
             raise ValueError(f"fov must be in (0, 180) degrees, got {self.fov_deg!r}")
+        if self.max_memory is not None and not self.max_memory > 0:
+            raise ValueError(f"max_memory must be a positive number of bytes, got {self.max_memory!r}")
 
     def surface(self):
         """The analytic surface (assets_gen), built from shape and params."""
@@ -237,11 +243,20 @@ def render(request: RenderRequest) -> RenderResult:
 
     import trimesh  # noqa: F401  (imported before the clock: ~0.4 s cold, not a tessellation cost)
 
+    from .budget import check_memory, mesh_size
+
     stages = plan(request)
     names = {s.name for s in stages}
     clock = _Clock()
     t_start = time.perf_counter()
     surface = request.surface()
+    # refuse, before allocating anything, a render that cannot fit in memory
+    # (invalid facet counts get their own message from the tessellation below)
+    n_v, n_f = (max(0, n) for n in mesh_size(request.shape, request.facets, request.sphere_kind,
+                                             getattr(surface, "periods", 1.0)))
+    kind = f"{request.sphere_kind} " if request.shape == "sphere" else ""
+    check_memory(f"a {kind}{request.shape} at {request.facets} facets", n_v, n_f, request.size,
+                 len(request.modes), request.scores, request.max_memory)
     with clock("tessellate"):
         if request.shape == "sphere":
             mesh = surface.tessellate(request.facets, kind=request.sphere_kind)

@@ -18,7 +18,7 @@ from ..kernels import normalize, slerp
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
-           "scanline_parameters", "PHONG_MIN_LENGTH"]
+           "gouraud_clipped", "gouraud_signed", "phong_normal", "scanline_parameters", "PHONG_MIN_LENGTH"]
 
 #: Lerped unit normals shorter than this have no reliable direction (exactly
 #: antiparallel vertex normals give 0/0); the face normal is used instead.
@@ -49,7 +49,48 @@ def shade_flat(gbuf, ctx) -> ModeResult:
 
 def _corner_light(gbuf, ctx):
     s = _sign(gbuf)
-    return [ctx.vertex_light[gbuf.corners[k]] * s for k in range(3)]
+    return np.stack([ctx.vertex_light[gbuf.corners[k]] * s for k in range(3)])
+
+
+def gouraud_clipped(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Vertex-clipped Gouraud per pixel: sum_k w_k max(0, I_k).
+
+    Parameters
+    ----------
+    corner_light : (3, n) float64, unclipped N . L at the three corners.
+    weights : (3, n) float64, interpolation weights (>= 0, summing to 1).
+
+    Returns
+    -------
+    (n,) float64
+    """
+    c = np.maximum(corner_light, 0.0)
+    return weights[0] * c[0] + weights[1] * c[1] + weights[2] * c[2]
+
+
+def gouraud_signed(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The article's Gouraud per pixel: max(0, sum_k w_k I_k). Shapes as ``gouraud_clipped``."""
+    return np.maximum(weights[0] * corner_light[0] + weights[1] * corner_light[1]
+                      + weights[2] * corner_light[2], 0.0)
+
+
+def phong_normal(corner_normals: np.ndarray, weights: np.ndarray, fallback: np.ndarray):
+    """Phong's interpolated normal per pixel: the lerp of the corner normals, renormalised.
+
+    Parameters
+    ----------
+    corner_normals : (3, n, 3) float64 unit normals at the corners.
+    weights : (3, n) float64
+    fallback : (n, 3) float64, used where the lerp is shorter than ``PHONG_MIN_LENGTH``.
+
+    Returns
+    -------
+    normal : (n, 3) float64, unit.
+    short : (n,) bool, where the fallback was used.
+    """
+    lerp = (weights[0][:, None] * corner_normals[0] + weights[1][:, None] * corner_normals[1]
+            + weights[2][:, None] * corner_normals[2])
+    return normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
 
 
 def shade_gouraud(gbuf, ctx) -> ModeResult:
@@ -60,10 +101,7 @@ def shade_gouraud(gbuf, ctx) -> ModeResult:
     I_Phong * s = I_G holds only on faces with no clipped vertex; elsewhere
     I_Phong * s <= I_G (NUMERICS.md).
     """
-    c = _corner_light(gbuf, ctx)
-    w = gbuf.weights
-    values = w[0] * np.maximum(c[0], 0) + w[1] * np.maximum(c[1], 0) + w[2] * np.maximum(c[2], 0)
-    return _finish("gouraud", gbuf, values)
+    return _finish("gouraud", gbuf, gouraud_clipped(_corner_light(gbuf, ctx), gbuf.weights))
 
 
 def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
@@ -73,10 +111,7 @@ def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
     (the article's sine profile "is five facets, not four"). Duff (1979):
     I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
     """
-    c = _corner_light(gbuf, ctx)
-    w = gbuf.weights
-    values = np.maximum(w[0] * c[0] + w[1] * c[1] + w[2] * c[2], 0.0)
-    return _finish("gouraud-signed", gbuf, values)
+    return _finish("gouraud-signed", gbuf, gouraud_signed(_corner_light(gbuf, ctx), gbuf.weights))
 
 
 def shade_phong(gbuf, ctx) -> ModeResult:
@@ -86,11 +121,9 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     antiparallel vertex normals), the face normal is used; the count is in
     ``diagnostics["short_normal_fallback"]``.
     """
-    vn, w = ctx.vertex_normals, gbuf.weights
-    lerp = (w[0][:, None] * vn[gbuf.corners[0]] + w[1][:, None] * vn[gbuf.corners[1]]
-            + w[2][:, None] * vn[gbuf.corners[2]])
-    face_n = ctx.face_normals[gbuf.face]
-    n, short = normalize(lerp, fallback=face_n, min_length=PHONG_MIN_LENGTH)
+    vn = ctx.vertex_normals
+    corners = np.stack([vn[gbuf.corners[k]] for k in range(3)])
+    n, short = phong_normal(corners, gbuf.weights, ctx.face_normals[gbuf.face])
     n *= _sign(gbuf)[:, None]
     return _finish("phong", gbuf, _lambert(n, ctx.light), n, short_normal_fallback=int(short.sum()))
 

@@ -1,0 +1,109 @@
+"""Memory budget: estimate what a render needs before allocating anything.
+
+A request whose estimate exceeds the limit is refused with the estimate in
+the message. The limit is ``MemAvailable`` from ``/proc/meminfo`` unless the
+caller gives one (``--max-memory``).
+"""
+
+from __future__ import annotations
+
+__all__ = ["mesh_size", "estimate_bytes", "available_bytes", "check_memory", "parse_bytes", "format_bytes"]
+
+# Bytes per item, from the arrays the stages hold at once; calibrated so the
+# estimate sits a little above the measured peak RSS (sphere, 5 modes, scores:
+# 1.7 GB measured at 2048x2048, 1.85 GB estimated).
+_PER_VERTEX = 256          # position, normals, projections, welding keys
+_PER_FACE = 160            # indices, face normals, signs, set-up in batches
+_PER_PIXEL_BASE = 60       # z-buffer, face id, depth, G-buffer per covered pixel
+_PER_PIXEL_MODE = 40       # image, values, per-pixel normal and temporaries of one mode
+_PER_PIXEL_SCORES = 180    # rays, hits, reference normals and images, SSIM maps
+_PER_FRAGMENT = 96         # one batch of fragments and its packed keys
+
+
+def mesh_size(shape: str, facets: int, sphere_kind: str = "uv", periods: float = 1.0) -> tuple[int, int]:
+    """Vertex and triangle counts of a tessellation, without building it.
+
+    Returns
+    -------
+    (vertices, triangles) : ints
+    """
+    f = int(facets)
+    if shape == "sphere":
+        if sphere_kind == "ico":
+            return 10 * 4 ** f + 2, 20 * 4 ** f
+        return 2 + (f // 2 - 1) * f, f * (f - 2)
+    if shape == "cylinder":
+        return 4 * f + 2, 4 * f
+    nx = int(round(f * periods))
+    if shape == "sine":
+        return 2 * (nx + 1), 2 * nx
+    if shape == "sine2":
+        return (nx + 1) ** 2, 2 * nx * nx
+    raise ValueError(f"unknown shape {shape!r}")
+
+
+def estimate_bytes(vertices: int, triangles: int, size, n_modes: int, scores: bool) -> int:
+    """Peak bytes a render of this size is expected to need."""
+    from .raster import FRAGMENT_BATCH
+
+    w, h = size
+    pixels = int(w) * int(h)
+    per_pixel = _PER_PIXEL_BASE + n_modes * _PER_PIXEL_MODE + (_PER_PIXEL_SCORES if scores else 0)
+    fragments = min(FRAGMENT_BATCH, 2 * pixels)
+    return vertices * _PER_VERTEX + triangles * _PER_FACE + pixels * per_pixel + fragments * _PER_FRAGMENT
+
+
+def available_bytes() -> int | None:
+    """``MemAvailable`` from ``/proc/meminfo`` in bytes, or None where it cannot be read."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def format_bytes(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB", "TB"):
+        if abs(n) < 1000 or unit == "TB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1000
+    return f"{n:.1f} PB"
+
+
+def parse_bytes(text: str) -> int:
+    """Parse a size such as ``"512M"``, ``"2G"``, ``"1.5GB"`` or ``"1000000"`` into bytes."""
+    t = str(text).strip().upper().removesuffix("B")
+    mult = 1
+    for suffix, m in (("K", 10 ** 3), ("M", 10 ** 6), ("G", 10 ** 9), ("T", 10 ** 12)):
+        if t.endswith(suffix):
+            t, mult = t[:-1], m
+            break
+    try:
+        value = float(t) * mult
+    except ValueError:
+        raise ValueError(f"expected a memory size like 512M or 2G, got {text!r}") from None
+    if not value > 0:
+        raise ValueError(f"memory size must be positive, got {text!r}")
+    return int(value)
+
+
+def check_memory(what: str, vertices: int, triangles: int, size, n_modes: int, scores: bool,
+                 limit: int | None = None) -> int:
+    """Refuse a render whose estimate exceeds the limit; return the estimate (bytes).
+
+    Raises
+    ------
+    ValueError with the estimate, the limit and where the limit came from.
+    """
+    need = estimate_bytes(vertices, triangles, size, n_modes, scores)
+    source = "--max-memory"
+    if limit is None:
+        limit, source = available_bytes(), "MemAvailable in /proc/meminfo; --max-memory overrides"
+    if limit is not None and need > limit:
+        w, h = size
+        raise ValueError(f"{what} at {w}x{h} needs about {format_bytes(need)} ({triangles:,} triangles, "
+                         f"{w * h:,} pixels), more than the {format_bytes(limit)} available ({source})")
+    return need
