@@ -118,31 +118,40 @@ def main():
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Output directory (default out/<shape>).")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics document to stdout.")
+@click.option("--max-memory", default=None, metavar="SIZE",
+              help="Refuse renders estimated to need more than SIZE (e.g. 2G); default MemAvailable.")
 @click.option("--explain", is_flag=True, help="Print the stages that would run, and why; render nothing.")
 def render(shape, facets, ico, modes, normals, size, light, projection, eye, target, up, height, fov_deg,
-           no_scores, buffers, out_dir, as_json, explain):
+           no_scores, buffers, out_dir, as_json, max_memory, explain):
     """Render SHAPE in the chosen modes and score each against the true surface."""
     import json
 
+    from meshshade.budget import parse_bytes
     from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest, plan
 
     try:
+        limit = parse_bytes(max_memory) if max_memory is not None else None
         req = RenderRequest(shape=shape, facets=facets, sphere_kind="ico" if ico else "uv", modes=modes,
                             normals=normals, size=_size(size), light=light or DEFAULT_LIGHT,
                             projection=projection, eye=eye, target=target, up=up, height=height,
-                            fov_deg=fov_deg, scores=not no_scores, buffers=buffers)
+                            fov_deg=fov_deg, scores=not no_scores, buffers=buffers, max_memory=limit)
         if explain:
             for st in plan(req):
                 click.echo(f"{st.name:<22} {st.reason}")
             click.echo(f"{'write':<22} images, error images and metrics.json into {out_dir or f'out/{shape}'}")
             return
-        from meshshade.output import write_outputs
+        from meshshade.output import ensure_writable_dir, write_outputs
         from meshshade.pipeline import render as run
 
+        ensure_writable_dir(out_dir or f"out/{shape}")      # fail before rendering, not after
         result = run(req)
         doc = write_outputs(result, out_dir or f"out/{shape}")
-    except (ValueError, PermissionError, FileNotFoundError) as exc:
+    except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    except OSError as exc:           # the output directory cannot be created or written
+        target = exc.filename or out_dir or f"out/{shape}"
+        raise click.UsageError(f"cannot write output to {target}: {exc.strerror or exc}; "
+                               "expected a writable directory (--out)") from None
     _log(_summary(doc, out_dir or f"out/{shape}"))
     if as_json:
         click.echo(json.dumps(doc, indent=2, allow_nan=False))

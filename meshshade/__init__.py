@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "RenderRequest": "pipeline", "plan": "pipeline", "render": "pipeline", "compare": "pipeline",
-    "RenderResult": "pipeline", "Comparison": "pipeline", "Stage": "pipeline",
+    "RenderResult": "pipeline", "Comparison": "pipeline", "Stage": "pipeline", "shade_mesh": "pipeline",
     "write_outputs": "output", "metrics_document": "output",
     "Camera": "camera", "GBuffer": "raster", "rasterize": "raster",
 }

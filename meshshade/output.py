@@ -225,6 +225,21 @@ def metrics_document(result, files: list[str] | None = None, write_time: float |
     return to_json_safe(doc)
 
 
+def ensure_writable_dir(out_dir) -> Path:
+    """Create ``out_dir`` if needed and prove it writable with a probe file.
+
+    Raises
+    ------
+    OSError naming the directory when it cannot be created or written.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fd, probe = tempfile.mkstemp(prefix=".meshshade-probe-", dir=out)
+    os.close(fd)
+    os.unlink(probe)
+    return out
+
+
 def write_outputs(result, out_dir, buffers: bool | None = None) -> dict:
     """Write every output file of a render into ``out_dir`` and return the metrics document.
 
@@ -238,10 +253,7 @@ def write_outputs(result, out_dir, buffers: bool | None = None) -> dict:
     import time
 
     t0 = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise PermissionError(f"output directory {out} is not writable")
+    out = ensure_writable_dir(out_dir)
     files: list[str] = []
     cover = result.gbuffer.mask
     for name, res in result.modes.items():

@@ -20,7 +20,8 @@ import numpy as np
 from .camera import Camera, frame_camera
 from .shading import MODES, ShadeContext, get_shader, resolve_modes
 
-__all__ = ["RenderRequest", "Stage", "plan", "render", "compare", "RenderResult", "Comparison",
+__all__ = ["RenderRequest", "Stage", "plan", "render", "compare", "RenderResult", "Comparison", "shade_mesh",
+           "ShadedMesh",
            "NORMAL_KINDS", "DEFAULT_LIGHT"]
 
 NORMAL_KINDS = ("analytic", "uniform", "area", "angle", "max")
@@ -224,6 +225,86 @@ def _camera_for(request: RenderRequest, surface) -> Camera:
                         target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
 
 
+@dataclass(frozen=True)
+class ShadedMesh:
+    """What ``shade_mesh`` returns: the G-buffer, one ``ModeResult`` per mode, times, diagnostics."""
+
+    gbuffer: object
+    modes: dict
+    mode_time_s: dict
+    diagnostics: dict
+
+
+def shade_mesh(vertices: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray, camera: Camera, light,
+               modes, may_cull: bool = True, clock=None) -> ShadedMesh:
+    """Rasterize a triangle mesh once and shade it in every requested mode.
+
+    The part of the pipeline shared by analytic shapes and any other mesh.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int
+    vertex_normals : (V, 3) float64, unit.
+    camera : Camera
+    light : (3,) direction toward the light (normalised here).
+    modes : tuple of registered mode names, or "all".
+    may_cull : bool
+        Allow back-face culling; it then happens only if the mesh is closed,
+        consistently wound and outward, and the eye is outside it.
+    clock : optional timer used by ``render`` to time the stages.
+
+    Raises
+    ------
+    ValueError if geometry lies behind a perspective camera's near plane.
+    """
+    from .normals import face_normals, is_closed, winding_number
+    from .raster import rasterize
+
+    clock = clock or _Clock()
+    modes = resolve_modes(modes)
+    light = np.asarray(_unit_light(light))
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.intp)
+    vnormals = np.asarray(vertex_normals, dtype=np.float64)
+    needs = set().union(*(MODES[m].needs for m in modes))
+    proj = camera.project(vertices)
+    if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
+        raise ValueError(
+            f"geometry lies behind the perspective camera's near plane (nearest vertex at depth "
+            f"{proj.depth.min():.4g}, near plane at {camera.near:.4g}); move --eye further from the shape")
+    with clock("rasterize"):
+        closed = may_cull and is_closed(vertices, faces)
+        eye_inside = closed and winding_number(np.asarray(camera.eye), vertices, faces) > 0.5
+        cull = closed and not eye_inside
+        gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, faces, camera.size,
+                         cull_back=cull, perspective=camera.projection == "perspective")
+    diagnostics = dict(back_face_culling=bool(cull), eye_inside_closed_mesh=bool(eye_inside),
+                       degenerate_faces=gbuf.stats.faces_degenerate, culled_faces=gbuf.stats.faces_culled,
+                       covered_pixels=int(gbuf.pixel.size))
+    with clock("face-normals"):
+        fnormals = face_normals(vertices, faces) if "face-normals" in needs else None
+    with clock("vertex-light"):
+        vlight = vnormals @ light if "vertex-light" in needs else None
+    ctx = ShadeContext(light=light, vertex_normals=vnormals, face_normals=fnormals, vertex_light=vlight)
+    results, mode_times = {}, {}
+    for m in modes:
+        t0 = time.perf_counter()
+        results[m] = get_shader(m)(gbuf, ctx)
+        mode_times[m] = time.perf_counter() - t0
+        for k, v in results[m].diagnostics.items():
+            diagnostics[f"{m}:{k}"] = v
+        _require_finite(f"shade:{m}", results[m].values)
+    return ShadedMesh(gbuffer=gbuf, modes=results, mode_time_s=mode_times, diagnostics=diagnostics)
+
+
+def _require_finite(stage: str, values: np.ndarray) -> None:
+    """Internal invariant: no stage may emit NaN or Inf. A violation is a bug, not bad input."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        raise RuntimeError(f"stage {stage} produced {int(bad.sum())} non-finite values")
+
+
 def render(request: RenderRequest) -> RenderResult:
     """Run the planned stages for ``request``.
 
@@ -238,8 +319,7 @@ def render(request: RenderRequest) -> RenderResult:
     behind a perspective camera), with a message saying what to change.
     """
     from .kernels import angle_between
-    from .normals import estimate_vertex_normals, face_normals, is_closed, winding_number
-    from .raster import rasterize
+    from .normals import estimate_vertex_normals
 
     import trimesh  # noqa: F401  (imported before the clock: ~0.4 s cold, not a tessellation cost)
 
@@ -277,32 +357,10 @@ def render(request: RenderRequest) -> RenderResult:
             ang = np.degrees(angle_between(vnormals, analytic))
             normals_error = {"mean": float(ang.mean()), "max": float(ang.max())}
     camera = _camera_for(request, surface)
-    proj = camera.project(vertices)
-    if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
-        raise ValueError(
-            f"geometry lies behind the perspective camera's near plane (nearest vertex at depth "
-            f"{proj.depth.min():.4g}, near plane at {camera.near:.4g}); move --eye further from the shape")
-    with clock("rasterize"):
-        closed = surface.closed and is_closed(vertices, faces)
-        eye_inside = closed and winding_number(np.asarray(camera.eye), vertices, faces) > 0.5
-        cull = closed and not eye_inside
-        gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, faces, request.size,
-                         cull_back=cull, perspective=camera.projection == "perspective")
-    diagnostics.update(back_face_culling=bool(cull), degenerate_faces=gbuf.stats.faces_degenerate,
-                       culled_faces=gbuf.stats.faces_culled, covered_pixels=int(gbuf.pixel.size))
-    with clock("face-normals"):
-        fnormals = face_normals(vertices, faces) if "face-normals" in names else None
-    with clock("vertex-light"):
-        vlight = vnormals @ np.asarray(request.light) if "vertex-light" in names else None
-    ctx = ShadeContext(light=np.asarray(request.light), vertex_normals=vnormals, face_normals=fnormals,
-                       vertex_light=vlight)
-    results, mode_times = {}, {}
-    for m in request.modes:
-        t0 = time.perf_counter()
-        results[m] = get_shader(m)(gbuf, ctx)
-        mode_times[m] = time.perf_counter() - t0
-        for k, v in results[m].diagnostics.items():
-            diagnostics[f"{m}:{k}"] = v
+    shaded = shade_mesh(vertices, faces, vnormals, camera, request.light, request.modes,
+                        may_cull=surface.closed, clock=clock)
+    gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
+    diagnostics.update(shaded.diagnostics)
     reference = scores = surface_mask = None
     if request.scores:
         from .reference import render_reference
@@ -310,6 +368,7 @@ def render(request: RenderRequest) -> RenderResult:
 
         with clock("reference"):
             reference = render_reference(surface, camera, request.light)
+            _require_finite("reference", reference.image)
         with clock("scores"):
             surface_mask = gbuf.mask & reference.mask
             scores = {}
