@@ -110,3 +110,14 @@ def test_lerp_length_zero_only_at_pi():
     np.testing.assert_allclose(lerp_length(0.5, math.pi / 2), math.cos(math.pi / 4))
     p, r = np.array([1.0, 0, 0]), np.array([0.0, 1, 0])
     np.testing.assert_allclose(np.linalg.norm(0.5 * p + 0.5 * r), lerp_length(0.5, math.pi / 2))
+
+
+@given(unit_vec, unit_vec, st.floats(-16, -1), st.floats(0, 1))
+def test_slerp_near_antiparallel_is_unit_and_finite(a, b, log_eps, t):
+    p = _u(a)
+    r = -_perturbed(p, 10.0 ** log_eps, b)             # angle pi - eps
+    fb = _u(np.cross(p, _u(b)) + 1e-3)[None]
+    q, anti = slerp(p[None], r[None], np.array([t]), fb)
+    assert np.all(np.isfinite(q))
+    assert abs(np.linalg.norm(q) - 1) < 1e-14
+    np.testing.assert_allclose(slerp(p[None], r[None], np.array([0.0]), fb)[0][0], p, atol=1e-12)
