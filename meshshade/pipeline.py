@@ -148,11 +148,15 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
     stages.append(Stage("rasterize", "every mode shades the G-buffer"))
     if request.projection == "perspective":
         stages.append(Stage("weights:perspective", "perspective camera: perspective-correct weights"))
-    for n in ("face-normals", "vertex-light"):
+    for n in ("face-normals", "face-gram", "edge-angles", "vertex-light"):
         if n in needs:
             stages.append(Stage(n, "needed by " + ", ".join(needs[n])))
     for m in request.modes:
         stages.append(Stage(f"shade:{m}", "requested mode"))
+    per_pixel = [m for m in request.modes if MODES[m].per_pixel_normal]
+    if per_pixel and (request.scores or request.buffers):
+        why = "normal_error_deg" if request.scores else "the G-buffer file"
+        stages.append(Stage("interpolate:normal", f"{why} needs per-pixel normals of " + ", ".join(per_pixel)))
     if request.scores:
         stages.append(Stage("reference", "scores compare against the analytic surface"))
         stages.append(Stage("scores", "scores are on (--no-scores turns them off)"))
@@ -235,58 +239,60 @@ class ShadedMesh:
     diagnostics: dict
 
 
-def shade_mesh(vertices: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray, camera: Camera, light,
-               modes, may_cull: bool = True, clock=None) -> ShadedMesh:
+def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_normals: bool = False,
+               clock=None) -> ShadedMesh:
     """Rasterize a triangle mesh once and shade it in every requested mode.
 
     The part of the pipeline shared by analytic shapes and any other mesh.
 
     Parameters
     ----------
-    vertices : (V, 3) float64
-    faces : (F, 3) int
-    vertex_normals : (V, 3) float64, unit.
+    mesh : meshshade.mesh.Mesh
+        Vertices, faces and unit vertex normals; its per-mesh tables are
+        cached on it, so rendering it again reuses them.
     camera : Camera
     light : (3,) direction toward the light (normalised here).
     modes : tuple of registered mode names, or "all".
     may_cull : bool
         Allow back-face culling; it then happens only if the mesh is closed,
         consistently wound and outward, and the eye is outside it.
+    want_normals : bool
+        Also compute each mode's per-pixel normal.
     clock : optional timer used by ``render`` to time the stages.
 
     Raises
     ------
     ValueError if geometry lies behind a perspective camera's near plane.
     """
-    from .normals import face_normals, is_closed, winding_number
+    from .normals import winding_number
     from .raster import rasterize
 
     clock = clock or _Clock()
     modes = resolve_modes(modes)
     light = np.asarray(_unit_light(light))
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.intp)
-    vnormals = np.asarray(vertex_normals, dtype=np.float64)
     needs = set().union(*(MODES[m].needs for m in modes))
-    proj = camera.project(vertices)
+    proj = camera.project(mesh.vertices)
     if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
         raise ValueError(
             f"geometry lies behind the perspective camera's near plane (nearest vertex at depth "
             f"{proj.depth.min():.4g}, near plane at {camera.near:.4g}); move --eye further from the shape")
     with clock("rasterize"):
-        closed = may_cull and is_closed(vertices, faces)
-        eye_inside = closed and winding_number(np.asarray(camera.eye), vertices, faces) > 0.5
+        closed = may_cull and mesh.closed
+        eye_inside = closed and winding_number(np.asarray(camera.eye), mesh.vertices, mesh.faces) > 0.5
         cull = closed and not eye_inside
-        gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, faces, camera.size,
+        gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, mesh.faces, camera.size,
                          cull_back=cull, perspective=camera.projection == "perspective")
     diagnostics = dict(back_face_culling=bool(cull), eye_inside_closed_mesh=bool(eye_inside),
                        degenerate_faces=gbuf.stats.faces_degenerate, culled_faces=gbuf.stats.faces_culled,
                        covered_pixels=int(gbuf.pixel.size))
-    with clock("face-normals"):
-        fnormals = face_normals(vertices, faces) if "face-normals" in needs else None
+    # per-mesh tables: computed on first use and cached on the mesh
+    for stage, table in (("face-normals", "face_normals"), ("face-gram", "gram"), ("edge-angles", "edge_angles")):
+        if stage in needs:
+            with clock(stage):
+                getattr(mesh, table)
     with clock("vertex-light"):
-        vlight = vnormals @ light if "vertex-light" in needs else None
-    ctx = ShadeContext(light=light, vertex_normals=vnormals, face_normals=fnormals, vertex_light=vlight)
+        vlight = mesh.vertex_normals @ light if "vertex-light" in needs else None
+    ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals)
     results, mode_times = {}, {}
     for m in modes:
         t0 = time.perf_counter()
@@ -357,8 +363,11 @@ def render(request: RenderRequest) -> RenderResult:
             ang = np.degrees(angle_between(vnormals, analytic))
             normals_error = {"mean": float(ang.mean()), "max": float(ang.max())}
     camera = _camera_for(request, surface)
-    shaded = shade_mesh(vertices, faces, vnormals, camera, request.light, request.modes,
-                        may_cull=surface.closed, clock=clock)
+    from .kernels import normalize
+    from .mesh import Mesh
+
+    shaded = shade_mesh(Mesh(vertices, faces, normalize(vnormals)[0]), camera, request.light, request.modes,
+                        may_cull=surface.closed, want_normals=request.scores or request.buffers, clock=clock)
     gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
     diagnostics.update(shaded.diagnostics)
     reference = scores = surface_mask = None

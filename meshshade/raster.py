@@ -18,7 +18,9 @@ values and neither double-cover nor leave a crack.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import sys
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -45,21 +47,26 @@ class RasterStats:
     fragments: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GBuffer:
     """Everything the shading passes need, and nothing they do not.
 
-    Image-shaped fields are (H, W); per-pixel fields are flat, over the
-    ``n`` covered pixels only, sorted by pixel index (structure of arrays).
+    Per-pixel fields are flat, over the ``n`` covered pixels only, sorted by
+    pixel index (structure of arrays). Image-shaped fields are (H, W) and are
+    built on first use only (the shading passes never need them).
 
     Attributes
     ----------
-    face_id : (H, W) int64
+    face_id : (H, W) int64, lazy
         Triangle drawn at each pixel, -1 = background.
-    depth : (H, W) float32
+    depth : (H, W) float32, lazy
         View-space depth of the visible surface, ``inf`` for background.
+    mask : (H, W) bool, lazy
+        Coverage.
     pixel : (n,) intp
         Flat (row-major) indices of the covered pixels.
+    rows, cols : (n,) intp
+        Their row and column.
     face : (n,) intp
         Triangle per covered pixel.
     corners : (3, n) intp
@@ -75,13 +82,14 @@ class GBuffer:
         Raster positions of the vertices (for scanline-form modes).
     inv_w : (V,) float64
         1 / view depth of the vertices (perspective), ones (orthographic).
+    view_depth : (V,) float64
+        View depth of the vertices.
     faces : (F, 3) intp
     perspective : bool
+    size : (W, H)
     stats : RasterStats
     """
 
-    face_id: np.ndarray
-    depth: np.ndarray
     pixel: np.ndarray
     face: np.ndarray
     corners: np.ndarray
@@ -89,18 +97,47 @@ class GBuffer:
     face_sign: np.ndarray
     xy: np.ndarray
     inv_w: np.ndarray
+    view_depth: np.ndarray
     faces: np.ndarray
     perspective: bool
+    size: tuple
+    rows: np.ndarray
+    cols: np.ndarray
     stats: RasterStats
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.face_id.shape
+        """Image shape (H, W)."""
+        return self.size[1], self.size[0]
 
-    @property
+    @cached_property
+    def face_id(self) -> np.ndarray:
+        out = np.full(self.size[0] * self.size[1], -1, dtype=np.int64)
+        out[self.pixel] = self.face
+        return out.reshape(self.shape)
+
+    @cached_property
     def mask(self) -> np.ndarray:
-        """(H, W) bool coverage."""
-        return self.face_id >= 0
+        out = np.zeros(self.size[0] * self.size[1], dtype=bool)
+        out[self.pixel] = True
+        return out.reshape(self.shape)
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        w, c = self.weights, self.corners
+        if self.perspective:
+            # weights are perspective-correct, so depth interpolates linearly with them
+            d = w[0] * self.view_depth[c[0]] + w[1] * self.view_depth[c[1]] + w[2] * self.view_depth[c[2]]
+        else:
+            d = w[0] * self.view_depth[c[0]] + w[1] * self.view_depth[c[1]] + w[2] * self.view_depth[c[2]]
+        out = np.full(self.size[0] * self.size[1], np.inf, dtype=np.float32)
+        out[self.pixel] = d
+        return out.reshape(self.shape)
+
+    @cached_property
+    def all_front(self) -> bool:
+        """True when every drawn triangle is front-facing (no normal needs flipping)."""
+        return bool(np.all(self.face_sign[np.unique(self.face)] > 0)) if self.face.size else True
 
     def scatter(self, values: np.ndarray, background: float = 0.0) -> np.ndarray:
         """Place per-pixel ``values`` (n,) or (n, k) into an (H, W) or (H, W, k) float64 image."""
@@ -239,11 +276,16 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
             k = int(c.sum())
             if k == 0:
                 continue
-            sp = np.repeat(np.arange(a, b), c)
-            local = np.arange(k) - np.repeat(np.cumsum(c) - c, c)
-            pix = s_pix0[sp] + local
-            dep = s_d0[sp] + s_gx[sp] * local
-            yield pix, s_face[sp], dep
+            # fragment j of span i sits at offset j - first[i]; repeat per-span
+            # values once each instead of gathering per fragment (PERFORMANCE.md)
+            first = np.cumsum(c) - c
+            ramp = np.arange(k, dtype=np.intp)
+            pix = np.repeat(s_pix0[a:b] - first, c)
+            pix += ramp
+            step = np.repeat(s_gx[a:b], c)
+            dep = np.repeat(s_d0[a:b] - s_gx[a:b] * first, c)
+            dep += step * ramp
+            yield pix, np.repeat(s_face[a:b], c), dep
     yield RasterStats(faces_in=len(faces), faces_degenerate=n_deg, faces_culled=n_cull,
                       spans=n_spans, fragments=n_frags)
 
@@ -279,52 +321,61 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     faces = np.asarray(faces, dtype=np.intp)
     zbuf = np.full(width * height, _EMPTY, dtype=np.uint64)
     stats = None
+    little = sys.byteorder == "little"
     for item in fragments(xy, depth01, faces, size, cull_back):
         if isinstance(item, RasterStats):
             stats = item
             break
         pix, face, dep = item
-        inside = (dep >= 0.0) & (dep <= 1.0)
-        if not inside.all():
+        if dep.size and not (dep.min() >= 0.0 and dep.max() <= 1.0):
+            inside = (dep >= 0.0) & (dep <= 1.0)          # near/far clipping, per fragment
             pix, face, dep = pix[inside], face[inside], dep[inside]
-        # + 0.0 turns any -0.0 into +0.0: only non-negative floats order like their bits
-        bits = (dep.astype(np.float32) + np.float32(0.0)).view(np.uint32).astype(np.uint64)
-        key = (bits << np.uint64(32)) | face.astype(np.uint64)
+        # packed key: float32 depth bits high, face id low; + 0.0 turns -0.0 into +0.0,
+        # since only non-negative floats order like their bit patterns
+        bits = (dep.astype(np.float32) + np.float32(0.0)).view(np.uint32)
+        key = np.empty(pix.size, dtype=np.uint64)
+        halves = key.view(np.uint32).reshape(-1, 2)
+        halves[:, 1 if little else 0] = bits
+        halves[:, 0 if little else 1] = face
         np.minimum.at(zbuf, pix, key)
-    covered = zbuf != _EMPTY
-    pixel = np.flatnonzero(covered)
+    rows, cols = np.nonzero((zbuf != _EMPTY).reshape(height, width))
+    pixel = rows * width + cols
     face = (zbuf[pixel] & _LOW32).astype(np.intp)
-    face_id = np.full(width * height, -1, dtype=np.int64)
-    face_id[pixel] = face
-    corners = np.ascontiguousarray(faces[face].T)              # (3, n)
-    # screen-space barycentrics at pixel centres, relative to corner 0 in float64
-    px = (pixel % width) + 0.5
-    py = (pixel // width) + 0.5
-    x0, y0 = xy[corners[0], 0], xy[corners[0], 1]
-    ex1, ey1 = xy[corners[1], 0] - x0, xy[corners[1], 1] - y0
-    ex2, ey2 = xy[corners[2], 0] - x0, xy[corners[2], 1] - y0
-    qx, qy = px - x0, py - y0
-    den = ex1 * ey2 - ex2 * ey1
-    w1 = (qx * ey2 - ex2 * qy) / den
-    w2 = (ex1 * qy - qx * ey1) / den
-    weights = np.stack([1.0 - w1 - w2, w1, w2])
-    np.maximum(weights, 0.0, out=weights)
-    weights /= weights.sum(axis=0)
+    ft = np.ascontiguousarray(faces.T)                          # (3, F): 1-D gathers are fastest
+    corners = np.stack([ft[0][face], ft[1][face], ft[2][face]])  # (3, n)
+    # screen-space barycentrics at pixel centres from per-face planes, relative to corner 0 (float64)
+    area2 = _face_area2(xy, faces)
+    x = xy[:, 0][faces]
+    y = xy[:, 1][faces]
+    with np.errstate(divide="ignore", invalid="ignore"):       # degenerate faces never win a pixel
+        inv = 1.0 / area2
+        a1, b1 = (y[:, 2] - y[:, 0]) * inv, -(x[:, 2] - x[:, 0]) * inv
+        a2, b2 = -(y[:, 1] - y[:, 0]) * inv, (x[:, 1] - x[:, 0]) * inv
+    qx = cols + (0.5 - x[:, 0][face])
+    qy = rows + (0.5 - y[:, 0][face])
+    weights = np.empty((3, pixel.size))
+    w0, w1, w2 = weights
+    np.multiply(a1[face], qx, out=w1)
+    w1 += b1[face] * qy
+    np.multiply(a2[face], qx, out=w2)
+    w2 += b2[face] * qy
+    np.subtract(1.0, w1, out=w0)
+    w0 -= w2
+    # clamp and renormalise; only pixels with a negative weight need it
+    low = np.flatnonzero(np.minimum(np.minimum(w0, w1), w2) < 0)
+    if low.size:
+        wl = np.maximum(weights[:, low], 0.0)
+        weights[:, low] = wl / wl.sum(axis=0)
     if perspective:
-        # perspective-correct: weight_k * (1/w_k), renormalised (screen-linear 1/w)
-        weights *= inv_w[corners]
+        # perspective-correct: weight_k / w_k, renormalised (1/w is screen-linear)
+        for k in range(3):
+            weights[k] *= inv_w[corners[k]]
         q = weights.sum(axis=0)
         weights /= q
-        vdepth = 1.0 / q
-    else:
-        vdepth = np.einsum("kn,kn->n", weights, view_depth[corners])
-    depth = np.full(width * height, np.inf, dtype=np.float32)
-    depth[pixel] = vdepth
-    area2 = _face_area2(xy, faces)
     face_sign = np.where(area2 > 0, -1.0, 1.0)
-    return GBuffer(face_id=face_id.reshape(height, width), depth=depth.reshape(height, width),
-                   pixel=pixel, face=face, corners=corners, weights=weights, face_sign=face_sign,
-                   xy=xy, inv_w=inv_w, faces=faces, perspective=perspective, stats=stats)
+    return GBuffer(pixel=pixel, face=face, corners=corners, weights=weights, face_sign=face_sign,
+                   xy=xy, inv_w=inv_w, view_depth=view_depth, faces=faces, perspective=perspective,
+                   size=(width, height), rows=rows, cols=cols, stats=stats)
 
 
 def _face_area2(xy, faces):

@@ -114,10 +114,11 @@ def test_cli_json_stdout_is_only_json(tmp_path):
 def test_cli_explain_renders_nothing(tmp_path):
     r = CliRunner().invoke(main, ["render", "sphere", "--modes", "phong", "--explain", "--out", str(tmp_path / "x")])
     assert r.exit_code == 0
-    assert "shade:phong" in r.stdout and "shade:flat" not in r.stdout and "vertex-light" not in r.stdout
+    assert "shade:phong" in r.stdout and "shade:flat" not in r.stdout and "edge-angles" not in r.stdout
     assert not (tmp_path / "x").exists()
     r = CliRunner().invoke(main, ["render", "sphere", "--camera", "perspective", "--no-scores", "--explain"])
     assert "weights:perspective" in r.stdout and "reference" not in r.stdout
+    assert "interpolate:normal" not in r.stdout           # no metric needs per-pixel normals
 
 
 @pytest.mark.parametrize("args,message", [

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from meshshade.camera import Camera
 from meshshade.kernels import normalize, slerp
+from meshshade.mesh import Mesh
 from meshshade.normals import WEIGHTINGS, estimate_vertex_normals
 from meshshade.pipeline import RenderRequest, render, shade_mesh
 from meshshade.raster import rasterize
@@ -43,7 +44,8 @@ def test_antiparallel_edge_falls_back_to_face_normal_in_phong_and_slerp(tilt):
     n = np.array([[1.0, 0, 0], [-1.0, tilt, 0], [0, 0, 1.0]])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     light = np.array([0.3, 0.2, 1.0])
-    out = shade_mesh(v, faces, n, _pixel_camera(w, h), light, ("phong", "slerp"), may_cull=False)
+    out = shade_mesh(Mesh.from_arrays(v, faces, n), _pixel_camera(w, h), light, ("phong", "slerp"),
+                     may_cull=False)
     expect = (light / np.linalg.norm(light))[2]          # the face normal is +z
     for mode, key in (("phong", "phong:short_normal_fallback"), ("slerp", "slerp:antiparallel_fallback")):
         img = out.modes[mode].image
@@ -83,7 +85,8 @@ def test_degenerate_triangles_draw_nothing_and_make_no_nan(weighting):
     faces = np.arange(12).reshape(4, 3)
     normals, _ = estimate_vertex_normals(v, faces, weighting)
     assert np.all(np.isfinite(normals))
-    out = shade_mesh(v, faces, normals, _pixel_camera(16, 12), (0.2, 0.1, 1.0), "all", may_cull=False)
+    out = shade_mesh(Mesh.from_arrays(v, faces, normals), _pixel_camera(16, 12), (0.2, 0.1, 1.0), "all",
+                     may_cull=False, want_normals=True)
     assert set(np.unique(out.gbuffer.face_id)) <= {-1, 0}
     assert out.diagnostics["degenerate_faces"] == 3
     for res in out.modes.values():

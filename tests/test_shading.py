@@ -101,7 +101,7 @@ def test_slerp_steps_in_equal_angles_along_sine_rows():
     from assets_gen import SineSheet
 
     surf = SineSheet()
-    r = render(RenderRequest(shape="sine", facets=4, size=(64, 16), modes=("slerp",), scores=False,
+    r = render(RenderRequest(shape="sine", facets=4, size=(64, 16), modes=("slerp",), scores=True,
                              height=2.0 * 16 / 64 * 1.1))
     g = r.gbuffer
     n = r.modes["slerp"].normal
@@ -130,11 +130,15 @@ def test_sphere_16_facets_psnr_ordering():
 
 
 def test_only_requested_modes_are_shaded():
-    r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("phong",), scores=False))
-    assert list(r.modes) == ["phong"]
+    r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("flat",), scores=False))
+    assert list(r.modes) == ["flat"]
     names = [s.name for s in r.plan]
-    assert "vertex-light" not in names and "reference" not in names and "weights:perspective" not in names
-    assert "vertex-light" not in r.time_s
+    for absent in ("vertex-light", "face-gram", "edge-angles", "reference", "weights:perspective",
+                   "interpolate:normal"):
+        assert absent not in names
+    assert "vertex-light" not in r.time_s and r.modes["flat"].normal is None
+    r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("phong",), scores=False))
+    assert "edge-angles" not in [s.name for s in r.plan] and "face-normals" not in [s.name for s in r.plan]
 
 
 def test_registry_drives_mode_names():
@@ -169,3 +173,17 @@ def test_sphere_psnr_matches_independent_renderer(facets):
     for mode, expect in INDEPENDENT_PSNR[facets].items():
         # the table is rounded to 0.1 dB
         assert abs(r.scores[mode].psnr_surface - expect) < 0.1, (mode, r.scores[mode].psnr_surface, expect)
+
+
+@pytest.mark.parametrize("shape,facets", CASES + [("sine", 2), ("cylinder", 5)])
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_fast_intensities_equal_the_explicit_vector_normals(shape, facets, projection):
+    """Phong (Duff's identity with per-face dot products) and slerp (scalar run-length
+    form) compute intensities without normals; the explicit per-pixel normals, computed
+    independently by lerp/slerp of vectors, must light to the same values."""
+    r = render(RenderRequest(shape=shape, facets=facets, size=(40, 56), modes=("flat", "phong", "slerp"),
+                             projection=projection, light=(-1.0, 0.4, 0.6), eye=(1.0, 2.0, 4.0)))
+    light = np.array(r.request.light)
+    for m in ("flat", "phong", "slerp"):
+        res = r.modes[m]
+        np.testing.assert_allclose(res.values, np.maximum(res.normal @ light, 0), atol=1e-12, rtol=0)

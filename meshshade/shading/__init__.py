@@ -43,22 +43,34 @@ class ModeSpec:
 
 @dataclass(frozen=True)
 class ShadeContext:
-    """Per-mesh inputs to every shading pass.
+    """Per-frame inputs to every shading pass.
 
     Attributes
     ----------
     light : (3,) float64
         Unit direction *toward* the light (L in the article).
-    vertex_normals : (V, 3) float64, unit.
-    face_normals : (F, 3) float64, unit (zero for degenerate faces).
+    mesh : meshshade.mesh.Mesh
+        Vertices, faces, unit vertex normals and their cached per-mesh tables
+        (face normals, corner-normal dot products, edge angles).
     vertex_light : (V,) float64 or None
-        Unclipped N . L per vertex; present only when a Gouraud mode asked for it.
+        Unclipped N . L per vertex; present when a mode needs it.
+    want_normals : bool
+        Also compute per-pixel normals (for normal-error scores and the
+        G-buffer file); images alone never need them.
     """
 
     light: object
-    vertex_normals: object
-    face_normals: object
+    mesh: object
     vertex_light: object = None
+    want_normals: bool = False
+
+    @property
+    def vertex_normals(self):
+        return self.mesh.vertex_normals
+
+    @property
+    def face_normals(self):
+        return self.mesh.face_normals
 
 
 @dataclass(frozen=True)
@@ -100,9 +112,9 @@ register("gouraud", {"vertex-light"}, False, "shade_gouraud",
          "classic Gouraud: vertex intensities clipped at 0, then interpolated")
 register("gouraud-signed", {"vertex-light"}, False, "shade_gouraud_signed",
          "the article's Gouraud: unclipped N.L interpolated, clipped per pixel")
-register("phong", {"vertex-normals", "face-normals"}, True, "shade_phong",
+register("phong", {"vertex-light", "face-gram"}, True, "shade_phong",
          "Phong normal interpolation: components interpolated, then renormalised")
-register("slerp", {"vertex-normals", "face-normals", "scanline-params"}, True, "shade_slerp",
+register("slerp", {"vertex-light", "face-gram", "edge-angles"}, True, "shade_slerp",
          "equal-angle interpolation, scanline form (edges, then span)")
 
 

@@ -8,6 +8,24 @@ Two-sided drawing: on back-facing triangles (``GBuffer.face_sign == -1``)
 every normal, and so every N . L, is negated toward the viewer. Nothing else
 is flipped: an interpolated normal that faces away on a front-facing
 triangle (near the limb) is simply clipped at 0.
+
+Intensities and normals are computed separately, because an image needs only
+N . L, and N . L is *linear* in the interpolated normal:
+
+* Phong: I = (sum w_k N_k . L) / |sum w_k N_k| -- Duff's identity (1979) --
+  with |sum w_k N_k|^2 = sum_jk w_j w_k (N_j . N_k) from a per-face table of
+  corner-normal dot products. Pixels whose lerped normal is short (s < 0.1,
+  where that squared length loses digits) take the explicit vector path.
+* slerp: a slerp of unit vectors is the combination c0 P + c1 R, so its
+  N . L is c0 (P . L) + c1 (R . L), and the angle between the two edge
+  normals of a span follows from the same per-face dot products. The edge
+  slerps are constant along a span, so they are evaluated once per visible
+  span (a run of pixels of one face on one row); only the span slerp is per
+  pixel. Nearly antiparallel ends take the explicit vector path.
+
+The explicit vector paths (``phong_normal``, ``slerp_normals``) compute the
+per-pixel normals when a metric or output asks for them, and the tests hold
+the two paths to each other.
 """
 
 from __future__ import annotations
@@ -18,15 +36,20 @@ from ..kernels import normalize, slerp
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
-           "gouraud_clipped", "gouraud_signed", "phong_normal", "scanline_parameters", "PHONG_MIN_LENGTH"]
+           "gouraud_clipped", "gouraud_signed", "phong_normal", "slerp_normals", "scanline_parameters",
+           "PHONG_MIN_LENGTH"]
 
 #: Lerped unit normals shorter than this have no reliable direction (exactly
 #: antiparallel vertex normals give 0/0); the face normal is used instead.
 PHONG_MIN_LENGTH = 1e-8
 
+#: Below this squared length the Gram-matrix form of |lerp|^2 loses more than
+#: ~1e-14 relative accuracy, so those pixels use the explicit vector path.
+_PHONG_GRAM_MIN_S2 = 1e-2
 
-def _lambert(normal: np.ndarray, light: np.ndarray) -> np.ndarray:
-    return np.maximum(normal @ light, 0.0)
+#: Edge or span normals closer to antiparallel than this (pi - theta) take the
+#: explicit vector path, with its face-normal arc fallback.
+_SLERP_FAST_MAX_ANGLE = np.pi - 1e-4
 
 
 def _finish(name, gbuf, values, normal=None, **diagnostics):
@@ -34,24 +57,42 @@ def _finish(name, gbuf, values, normal=None, **diagnostics):
                       diagnostics=diagnostics)
 
 
-def _sign(gbuf) -> np.ndarray:
-    return gbuf.face_sign[gbuf.face]
+def _pixel_sign(gbuf) -> np.ndarray | float:
+    return 1.0 if gbuf.all_front else gbuf.face_sign[gbuf.face]
 
 
+def _face_corner_light(gbuf, ctx) -> np.ndarray:
+    """(3, F) unclipped N . L at each face's corners, flipped on back faces."""
+    d = ctx.vertex_light[ctx.mesh.faces_t]
+    return d if gbuf.all_front else d * gbuf.face_sign
+
+
+def _interp(weights, table, face):
+    """sum_k w_k table[k][face] for a (3, F) per-face table; (n,) float64."""
+    out = weights[0] * table[0][face]
+    out += weights[1] * table[1][face]
+    out += weights[2] * table[2][face]
+    return out
+
+
+# ------------------------------------------------------------------ flat
 def shade_flat(gbuf, ctx) -> ModeResult:
     """Flat shading: the unit face normal, flipped toward the viewer on back faces.
 
-    Returns a ``ModeResult`` whose values are constant per face.
+    Values are constant per face: one per-face intensity, gathered.
     """
-    n = ctx.face_normals[gbuf.face] * _sign(gbuf)[:, None]     # (n, 3)
-    return _finish("flat", gbuf, _lambert(n, ctx.light), n)
+    fn = ctx.mesh.face_normals
+    per_face = fn @ ctx.light
+    if not gbuf.all_front:
+        per_face = per_face * gbuf.face_sign
+    values = np.maximum(per_face, 0.0)[gbuf.face]
+    normal = None
+    if ctx.want_normals:
+        normal = fn[gbuf.face] * np.reshape(_pixel_sign(gbuf), (-1, 1))
+    return _finish("flat", gbuf, values, normal)
 
 
-def _corner_light(gbuf, ctx):
-    s = _sign(gbuf)
-    return np.stack([ctx.vertex_light[gbuf.corners[k]] * s for k in range(3)])
-
-
+# ------------------------------------------------------------------ Gouraud
 def gouraud_clipped(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Vertex-clipped Gouraud per pixel: sum_k w_k max(0, I_k).
 
@@ -74,6 +115,30 @@ def gouraud_signed(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
                       + weights[2] * corner_light[2], 0.0)
 
 
+def shade_gouraud(gbuf, ctx) -> ModeResult:
+    """Classic (vertex-clipped) Gouraud: I = sum_k w_k max(0, N_k . L).
+
+    This is fixed-function OpenGL's per-vertex lighting. Within a face it stays
+    in the range of its three vertex intensities. Duff's identity
+    I_Phong * s = I_G holds only on faces with no clipped vertex; elsewhere
+    I_Phong * s <= I_G (NUMERICS.md).
+    """
+    clipped = np.maximum(_face_corner_light(gbuf, ctx), 0.0)
+    return _finish("gouraud", gbuf, _interp(gbuf.weights, clipped, gbuf.face))
+
+
+def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
+    """The article's Gouraud: I = max(0, sum_k w_k N_k . L), clipped after interpolating.
+
+    Only this form can split a facet's linear piece at the shadow boundary
+    (the article's sine profile "is five facets, not four"). Duff (1979):
+    I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
+    """
+    values = _interp(gbuf.weights, _face_corner_light(gbuf, ctx), gbuf.face)
+    return _finish("gouraud-signed", gbuf, np.maximum(values, 0.0, out=values))
+
+
+# ------------------------------------------------------------------ Phong
 def phong_normal(corner_normals: np.ndarray, weights: np.ndarray, fallback: np.ndarray):
     """Phong's interpolated normal per pixel: the lerp of the corner normals, renormalised.
 
@@ -93,42 +158,55 @@ def phong_normal(corner_normals: np.ndarray, weights: np.ndarray, fallback: np.n
     return normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
 
 
-def shade_gouraud(gbuf, ctx) -> ModeResult:
-    """Classic (vertex-clipped) Gouraud: I = sum_k w_k max(0, N_k . L).
-
-    This is fixed-function OpenGL's per-vertex lighting. Within a face it stays
-    in the range of its three vertex intensities. Duff's identity
-    I_Phong * s = I_G holds only on faces with no clipped vertex; elsewhere
-    I_Phong * s <= I_G (NUMERICS.md).
-    """
-    return _finish("gouraud", gbuf, gouraud_clipped(_corner_light(gbuf, ctx), gbuf.weights))
-
-
-def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
-    """The article's Gouraud: I = max(0, sum_k w_k N_k . L), clipped after interpolating.
-
-    Only this form can split a facet's linear piece at the shadow boundary
-    (the article's sine profile "is five facets, not four"). Duff (1979):
-    I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
-    """
-    return _finish("gouraud-signed", gbuf, gouraud_signed(_corner_light(gbuf, ctx), gbuf.weights))
+def _phong_vector(gbuf, ctx, idx=None):
+    """Explicit Phong normals (k, 3) for pixels ``idx`` (all when None), flipped on back faces."""
+    sel = slice(None) if idx is None else idx
+    face = gbuf.face[sel]
+    vn, ft = ctx.vertex_normals, ctx.mesh.faces_t
+    corners = np.stack([vn[ft[k][face]] for k in range(3)])
+    n, short = phong_normal(corners, gbuf.weights[:, sel], ctx.mesh.face_normals[face])
+    if not gbuf.all_front:
+        n *= gbuf.face_sign[face][:, None]
+    return n, short
 
 
 def shade_phong(gbuf, ctx) -> ModeResult:
     """Phong normal interpolation: lerp the vertex normals, renormalise, light.
 
-    Where the lerped normal is shorter than ``PHONG_MIN_LENGTH`` (exactly
-    antiparallel vertex normals), the face normal is used; the count is in
-    ``diagnostics["short_normal_fallback"]``.
+    Intensities use Duff's identity, I = I_G_signed / s, with s^2 from the
+    per-face table of corner-normal dot products; pixels with s < 0.1 use the
+    explicit lerp. Where the lerped normal is shorter than ``PHONG_MIN_LENGTH``
+    (exactly antiparallel vertex normals), the face normal is used; the count
+    is in ``diagnostics["short_normal_fallback"]``.
     """
-    vn = ctx.vertex_normals
-    corners = np.stack([vn[gbuf.corners[k]] for k in range(3)])
-    n, short = phong_normal(corners, gbuf.weights, ctx.face_normals[gbuf.face])
-    n *= _sign(gbuf)[:, None]
-    return _finish("phong", gbuf, _lambert(n, ctx.light), n, short_normal_fallback=int(short.sum()))
+    w, face = gbuf.weights, gbuf.face
+    g = ctx.mesh.gram
+    num = _interp(w, _face_corner_light(gbuf, ctx), face)
+    # s^2 = |sum w_k N_k|^2 = sum_jk w_j w_k G_jk, with G_kk = 1 for unit normals
+    s2 = w[0] * w[0] + w[1] * w[1]
+    s2 += w[2] * w[2]
+    cross = w[1] * w[2] * g[1, 2][face]
+    cross += w[0] * w[2] * g[0, 2][face]
+    cross += w[0] * w[1] * g[0, 1][face]
+    s2 += 2.0 * cross
+    hard = np.flatnonzero(s2 < _PHONG_GRAM_MIN_S2)
+    np.maximum(s2, _PHONG_GRAM_MIN_S2, out=s2)
+    values = num / np.sqrt(s2)
+    short_count = 0
+    if hard.size:
+        n_hard, short = _phong_vector(gbuf, ctx, hard)
+        values[hard] = n_hard @ ctx.light
+        short_count = int(short.sum())
+    np.maximum(values, 0.0, out=values)
+    normal = None
+    if ctx.want_normals:
+        normal, short = _phong_vector(gbuf, ctx)
+        short_count = int(short.sum())
+    return _finish("phong", gbuf, values, normal, short_normal_fallback=short_count)
 
 
-def scanline_parameters(gbuf):
+# ------------------------------------------------------------------ slerp
+def scanline_parameters(gbuf, idx=None):
     """Edge and span parameters of the classic scanline walk, per covered pixel.
 
     The scanline through a pixel centre crosses the long edge T->B (corners
@@ -138,55 +216,110 @@ def scanline_parameters(gbuf):
     short-edge point. For a perspective camera they are made
     perspective-correct with the screen-linear 1/w (Heckbert & Moreton 1991).
 
+    Parameters
+    ----------
+    gbuf : GBuffer
+    idx : (k,) intp, optional subset of the covered pixels.
+
     Returns
     -------
-    ends : (4, n) intp
+    ends : (4, k) intp
         Vertex indices (long_a, long_b, short_a, short_b).
-    u, v, s : (n,) float64 in [0, 1]
+    u, v, s : (k,) float64 in [0, 1]
     """
-    c = gbuf.corners
+    sel = slice(None) if idx is None else idx
+    c = gbuf.faces[gbuf.face[sel]].T                         # (3, k)
     xy = gbuf.xy
-    ys = xy[c, 1]                                            # (3, n)
-    order = np.argsort(ys, axis=0, kind="stable")
-    srt = np.take_along_axis(c, order, 0)                    # T, M, B vertex ids
-    vT, vM, vB = srt
-    xT, yT = xy[vT, 0], xy[vT, 1]
-    xM, yM = xy[vM, 0], xy[vM, 1]
-    xB, yB = xy[vB, 0], xy[vB, 1]
-    width = gbuf.shape[1]
-    px = gbuf.pixel % width + 0.5
-    py = gbuf.pixel // width + 0.5
-    upper = py < yM
+    order = np.argsort(xy[c, 1], axis=0, kind="stable")
+    vT, vM, vB = np.take_along_axis(c, order, 0)             # T, M, B vertex ids
+    px = gbuf.cols[sel] + 0.5
+    py = gbuf.rows[sel] + 0.5
+    upper = py < xy[vM, 1]
     sa = np.where(upper, vT, vM)
     sb = np.where(upper, vM, vB)
-    sax, say = xy[sa, 0], xy[sa, 1]
-    sbx, sby = xy[sb, 0], xy[sb, 1]
-
-    def ratio(num, den):
-        return np.clip(np.divide(num, den, out=np.zeros_like(num), where=den != 0), 0.0, 1.0)
-
-    u = ratio(py - yT, yB - yT)
-    v = ratio(py - say, sby - say)
-    x_long = xT + u * (xB - xT)
-    x_short = sax + v * (sbx - sax)
-    s = ratio(px - x_long, x_short - x_long)
+    u, v, s, x_long, x_short = _walk(px, py, xy[vT], xy[vB], xy[sa], xy[sb])
     if gbuf.perspective:
         q = gbuf.inv_w
-        qa, qb, qsa, qsb = q[vT], q[vB], q[sa], q[sb]
-        q_long = (1 - u) * qa + u * qb
-        q_short = (1 - v) * qsa + v * qsb
-        u = u * qb / q_long
-        v = v * qsb / q_short
-        s = s * q_short / ((1 - s) * q_long + s * q_short)
+        u, v, s = _perspective_params(u, v, s, q[vT], q[vB], q[sa], q[sb])
     return np.stack([vT, vB, sa, sb]), u, v, s
+
+
+def _ratio(num, den):
+    return np.clip(np.divide(num, den, out=np.zeros_like(num), where=den != 0), 0.0, 1.0)
+
+
+def _walk(px, py, T, B, A, C):
+    """Scanline positions: u on T->B, v on A->C at row py, s on the span at px."""
+    u = _ratio(py - T[:, 1], B[:, 1] - T[:, 1])
+    v = _ratio(py - A[:, 1], C[:, 1] - A[:, 1])
+    x_long = T[:, 0] + u * (B[:, 0] - T[:, 0])
+    x_short = A[:, 0] + v * (C[:, 0] - A[:, 0])
+    s = _ratio(px - x_long, x_short - x_long)
+    return u, v, s, x_long, x_short
+
+
+def _perspective_params(u, v, s, qT, qB, qA, qC):
+    q_long = (1 - u) * qT + u * qB
+    q_short = (1 - v) * qA + v * qC
+    return u * qB / q_long, v * qC / q_short, s * q_short / ((1 - s) * q_long + s * q_short)
+
+
+def slerp_normals(gbuf, ctx, idx=None):
+    """Explicit scanline-slerp normals (k, 3) for pixels ``idx`` (all when None).
+
+    Slerp along the long edge and the short edge the scanline crosses, then
+    along the span, each with ``meshshade.kernels.slerp`` (sinc form, face-normal
+    arc for antiparallel ends). Returns the normals, flipped toward the viewer
+    on back faces, and a (k,) bool of pixels where any slerp used the fallback.
+    """
+    ends, u, v, s = scanline_parameters(gbuf, idx)
+    vn = ctx.vertex_normals
+    face = gbuf.face if idx is None else gbuf.face[idx]
+    fb, _ = normalize(ctx.mesh.face_normals[face], fallback=np.array([0.0, 0.0, 1.0]))
+    n_long, a1 = slerp(vn[ends[0]], vn[ends[1]], u, fb)
+    n_short, a2 = slerp(vn[ends[2]], vn[ends[3]], v, fb)
+    n, a3 = slerp(n_long, n_short, s, fb)
+    if not gbuf.all_front:
+        n *= gbuf.face_sign[face][:, None]
+    return n, a1 | a2 | a3
+
+
+def _sin_cos(x):
+    """sin and cos of x in [0, pi] through t = tan(x/2) (one fast SIMD tan instead of
+    the much slower float64 sin and cos): sin = 2t/(1+t^2), cos = (1-t^2)/(1+t^2)."""
+    t = np.tan(0.5 * x)
+    r = t * t
+    r += 1.0
+    np.divide(1.0, r, out=r)
+    sin = 2.0 * t * r
+    cos = 2.0 * r - 1.0
+    return sin, cos
+
+
+def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
+    """c0, c1 with slerp = c0 P + c1 R: c1 = sin(t theta)/sin theta and
+    c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1.
+
+    ``inv_sin_theta`` is 0 where theta = 0, which gives c0 = 1, c1 = 0: exact,
+    since then P = R.
+    """
+    sin_t, cos_t = _sin_cos(t * theta)
+    c1 = sin_t * inv_sin_theta
+    c0 = cos_t - cos_theta * c1
+    return c0, c1
+
+
+def _inv_sin(theta):
+    s = np.sin(theta)
+    return np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
     """Equal-angle (slerp) interpolation in the scanline form.
 
-    Slerp along the two edges the scanline crosses, then along the span,
-    with the sinc form of ``meshshade.kernels.slerp`` (no 0/0 for equal
-    normals, exact lerp at theta = 0).
+    Slerp along the two edges the scanline crosses, then along the span
+    (``slerp_normals`` is the explicit form; see the module docstring for how
+    intensities are computed from the same quantities without vectors).
 
     This form depends on the triangle's orientation on screen: rotating a
     triangle on screen changes which edges a scanline crosses, and so the
@@ -198,12 +331,73 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     ``diagnostics["antiparallel_fallback"]`` (pixels where any of the three
     slerps used it).
     """
-    ends, u, v, s = scanline_parameters(gbuf)
-    vn = ctx.vertex_normals
-    face_n = ctx.face_normals[gbuf.face]
-    fb, _ = normalize(face_n, fallback=np.array([0.0, 0.0, 1.0]))
-    n_long, a1 = slerp(vn[ends[0]], vn[ends[1]], u, fb)
-    n_short, a2 = slerp(vn[ends[2]], vn[ends[3]], v, fb)
-    n, a3 = slerp(n_long, n_short, s, fb)
-    n *= _sign(gbuf)[:, None]
-    return _finish("slerp", gbuf, _lambert(n, ctx.light), n, antiparallel_fallback=int((a1 | a2 | a3).sum()))
+    face, n_pix = gbuf.face, gbuf.face.size
+    if n_pix == 0:
+        return _finish("slerp", gbuf, np.zeros(0), np.zeros((0, 3)) if ctx.want_normals else None,
+                       antiparallel_fallback=0)
+    mesh = ctx.mesh
+    # ---- per-face tables for this frame: corners sorted by raster y (T, M, B)
+    ft = mesh.faces_t
+    order = np.argsort(gbuf.xy[:, 1][ft], axis=0, kind="stable")        # (3, F) corner slots
+    d = _face_corner_light(gbuf, ctx)
+    # ---- runs: consecutive pixels of one face on one row share the edge slerps
+    start = np.ones(n_pix, dtype=bool)
+    start[1:] = (face[1:] != face[:-1]) | (gbuf.rows[1:] != gbuf.rows[:-1])
+    run_first = np.flatnonzero(start)
+    run_of = np.cumsum(start) - 1
+    rf = face[run_first]                                                  # face of each run
+    ry = gbuf.rows[run_first] + 0.5
+    oT, oM, oB = order[0][rf], order[1][rf], order[2][rf]                 # corner slots per run
+    vid = ft[:, rf]                                                       # (3, runs) vertex ids
+    runs = np.arange(rf.size)
+    vT, vM, vB = vid[oT, runs], vid[oM, runs], vid[oB, runs]
+    xy = gbuf.xy
+    upper = ry < xy[vM, 1]
+    oA, oC = np.where(upper, oT, oM), np.where(upper, oM, oB)
+    vA, vC = np.where(upper, vT, vM), np.where(upper, vM, vB)
+    u, v, _, x_long, x_short = _walk(np.zeros_like(ry), ry, xy[vT], xy[vB], xy[vA], xy[vC])
+    if gbuf.perspective:
+        q = gbuf.inv_w
+        q_long = (1 - u) * q[vT] + u * q[vB]
+        q_short = (1 - v) * q[vA] + v * q[vC]
+        u, v = u * q[vB] / q_long, v * q[vC] / q_short
+    ang, g = mesh.edge_angles, mesh.gram
+    th_long = ang[oT, oB, rf]
+    th_short = ang[oA, oC, rf]
+    a0, a1 = _slerp_coefficients(u, th_long, _inv_sin(th_long), np.cos(th_long))
+    b0, b1 = _slerp_coefficients(v, th_short, _inv_sin(th_short), np.cos(th_short))
+    i_long = a0 * d[oT, rf] + a1 * d[oB, rf]
+    i_short = b0 * d[oA, rf] + b1 * d[oC, rf]
+    # cos of the span angle: N_long . N_short from the corner-normal dot products
+    cos_s = (a0 * b0 * g[oT, oA, rf] + a0 * b1 * g[oT, oC, rf]
+             + a1 * b0 * g[oB, oA, rf] + a1 * b1 * g[oB, oC, rf])
+    np.clip(cos_s, -1.0, 1.0, out=cos_s)
+    th_s = np.arccos(cos_s)
+    # sin(theta_s) through the same half-angle form as the numerators, so their
+    # ratio stays exact to first order even where acos has lost digits near 0
+    sin_s, _ = _sin_cos(th_s)
+    inv_sin_s = np.divide(1.0, sin_s, out=np.zeros_like(sin_s), where=sin_s > 0)
+    width = x_short - x_long
+    inv_width = np.divide(1.0, width, out=np.zeros_like(width), where=width != 0)
+    hard_run = (th_long > _SLERP_FAST_MAX_ANGLE) | (th_short > _SLERP_FAST_MAX_ANGLE) | \
+        (th_s > _SLERP_FAST_MAX_ANGLE)
+    # ---- per pixel: only the span slerp
+    s = np.clip((gbuf.cols + 0.5 - x_long[run_of]) * inv_width[run_of], 0.0, 1.0)
+    if gbuf.perspective:
+        ql, qs = q_long[run_of], q_short[run_of]
+        s = s * qs / ((1 - s) * ql + s * qs)
+    e0, e1 = _slerp_coefficients(s, th_s[run_of], inv_sin_s[run_of], cos_s[run_of])
+    values = e0 * i_long[run_of]
+    values += e1 * i_short[run_of]
+    fallback_count = 0
+    hard = np.flatnonzero(hard_run[run_of])
+    if hard.size:
+        n_hard, anti = slerp_normals(gbuf, ctx, hard)
+        values[hard] = n_hard @ ctx.light
+        fallback_count = int(anti.sum())
+    np.maximum(values, 0.0, out=values)
+    normal = None
+    if ctx.want_normals:
+        normal, anti = slerp_normals(gbuf, ctx)
+        fallback_count = int(anti.sum())
+    return _finish("slerp", gbuf, values, normal, antiparallel_fallback=fallback_count)

@@ -1,0 +1,93 @@
+"""A triangle mesh prepared for shading, with its per-mesh tables computed once.
+
+Derived arrays are computed on first use and cached (after trimesh's cached
+``vertex_normals``), so a sweep or benchmark that renders the same mesh many
+times pays for them once (PERFORMANCE.md: per-mesh tables are cached per
+mesh, not per frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["Mesh"]
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """Vertices, faces and unit vertex normals, plus cached per-mesh tables.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) intp
+    vertex_normals : (V, 3) float64, unit.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    vertex_normals: np.ndarray
+
+    @classmethod
+    def from_arrays(cls, vertices, faces, vertex_normals) -> "Mesh":
+        """Build from array-likes, validating shapes (the public boundary)."""
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.ascontiguousarray(faces, dtype=np.intp)
+        n = np.ascontiguousarray(vertex_normals, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"vertices must be (V, 3), got shape {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise ValueError(f"faces must be (F, 3) triangles, got shape {f.shape}")
+        if n.shape != v.shape:
+            raise ValueError(f"vertex_normals must match vertices {v.shape}, got {n.shape}")
+        if f.size and (f.min() < 0 or f.max() >= len(v)):
+            raise ValueError(f"face indices must lie in [0, {len(v) - 1}], got [{f.min()}, {f.max()}]")
+        return cls(v, f, n)
+
+    @cached_property
+    def faces_t(self) -> np.ndarray:
+        """(3, F) intp, corner k of every face: 1-D gathers beat row gathers."""
+        return np.ascontiguousarray(self.faces.T)
+
+    @cached_property
+    def face_normals(self) -> np.ndarray:
+        """(F, 3) float64 unit geometric normals (zero for degenerate faces)."""
+        from .normals import face_normals
+
+        return face_normals(self.vertices, self.faces)
+
+    @cached_property
+    def closed(self) -> bool:
+        """Closed, consistently wound and outward (see ``normals.is_closed``)."""
+        from .normals import is_closed
+
+        return is_closed(self.vertices, self.faces)
+
+    @cached_property
+    def gram(self) -> np.ndarray:
+        """(3, 3, F) float64: dot products N_i . N_j of each face's corner normals."""
+        n = self.vertex_normals
+        c = [n[self.faces_t[k]] for k in range(3)]
+        g = np.empty((3, 3, len(self.faces)))
+        for i in range(3):
+            g[i, i] = np.einsum("ij,ij->i", c[i], c[i])
+            for j in range(i + 1, 3):
+                g[i, j] = g[j, i] = np.einsum("ij,ij->i", c[i], c[j])
+        return g
+
+    @cached_property
+    def edge_angles(self) -> np.ndarray:
+        """(3, 3, F) float64: angle between corner normals i and j, by Kahan's
+        ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and pi; no acos)."""
+        from .kernels import angle_between
+
+        n = self.vertex_normals
+        c = [n[self.faces_t[k]] for k in range(3)]
+        a = np.zeros((3, 3, len(self.faces)))
+        for i in range(3):
+            for j in range(i + 1, 3):
+                a[i, j] = a[j, i] = angle_between(c[i], c[j])
+        return a
