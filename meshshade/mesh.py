@@ -53,6 +53,11 @@ class Mesh:
         return np.ascontiguousarray(self.faces.T)
 
     @cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box (lo, hi), each (3,) float64."""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    @cached_property
     def face_normals(self) -> np.ndarray:
         """(F, 3) float64 unit geometric normals (zero for degenerate faces)."""
         from .normals import face_normals

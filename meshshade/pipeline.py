@@ -278,7 +278,11 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
             f"{proj.depth.min():.4g}, near plane at {camera.near:.4g}); move --eye further from the shape")
     with clock("rasterize"):
         closed = may_cull and mesh.closed
-        eye_inside = closed and winding_number(np.asarray(camera.eye), mesh.vertices, mesh.faces) > 0.5
+        eye = np.asarray(camera.eye)
+        lo, hi = mesh.bounds
+        # outside the bounding box the eye is outside; only inside it is the winding number needed
+        eye_inside = closed and bool(np.all((eye >= lo) & (eye <= hi))) and \
+            winding_number(eye, mesh.vertices, mesh.faces) > 0.5
         cull = closed and not eye_inside
         gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, mesh.faces, camera.size,
                          cull_back=cull, perspective=camera.projection == "perspective")

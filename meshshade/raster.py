@@ -88,6 +88,8 @@ class GBuffer:
     perspective : bool
     size : (W, H)
     stats : RasterStats
+    culled : bool
+        Back faces were culled (so every drawn triangle is front-facing).
     """
 
     pixel: np.ndarray
@@ -104,6 +106,7 @@ class GBuffer:
     rows: np.ndarray
     cols: np.ndarray
     stats: RasterStats
+    culled: bool = False
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -137,7 +140,9 @@ class GBuffer:
     @cached_property
     def all_front(self) -> bool:
         """True when every drawn triangle is front-facing (no normal needs flipping)."""
-        return bool(np.all(self.face_sign[np.unique(self.face)] > 0)) if self.face.size else True
+        if self.culled or bool(np.all(self.face_sign > 0)):
+            return True
+        return bool(np.all(self.face_sign[self.face] > 0))
 
     def scatter(self, values: np.ndarray, background: float = 0.0) -> np.ndarray:
         """Place per-pixel ``values`` (n,) or (n, k) into an (H, W) or (H, W, k) float64 image."""
@@ -156,25 +161,37 @@ def _edge(ax, ay, bx, by, px, py):
     return (px - ax) * (by - ay) - (py - ay) * (bx - ax)
 
 
-def _setup(xy, depth01, faces, cull_back):
-    """Triangle setup in float64, relative to one vertex (NUMERICS.md).
+@dataclass(frozen=True)
+class _FaceSetup:
+    """Per-face raster set-up, float64: corner coordinates (3, F) and doubled signed area."""
 
-    Returns per-face arrays for the drawable faces, plus counts.
-    """
-    x = xy[:, 0][faces]                        # (F, 3)
-    y = xy[:, 1][faces]
-    d = depth01[faces]
-    x0, y0 = x[:, :1], y[:, :1]
-    ex, ey = x - x0, y - y0                    # relative to vertex 0
-    area2 = ex[:, 1] * ey[:, 2] - ex[:, 2] * ey[:, 1]
-    finite = np.isfinite(area2) & np.all(np.isfinite(d), axis=1)
-    degenerate = ~finite | (area2 == 0)
-    culled = ~degenerate & cull_back & (area2 > 0)   # front-facing is area2 < 0 on the y-down raster
-    keep = ~degenerate & ~culled
-    return keep, int(degenerate.sum()), int(culled.sum()), area2
+    x: np.ndarray
+    y: np.ndarray
+    area2: np.ndarray
 
 
-def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull_back: bool = False):
+def _face_setup(xy, faces_t) -> _FaceSetup:
+    x = np.stack([xy[:, 0][faces_t[k]] for k in range(3)])   # (3, F), 1-D gathers
+    y = np.stack([xy[:, 1][faces_t[k]] for k in range(3)])
+    # relative to vertex 0 (NUMERICS.md: float64 set-up relative to one vertex)
+    area2 = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
+    return _FaceSetup(x, y, area2)
+
+
+def _sort3(y, x):
+    """Sort three (y, x) corner columns by y with a stable 3-element network."""
+    (ya, yb, yc), (xa, xb, xc) = y, x
+    s = ya > yb
+    ya, yb, xa, xb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, xb, xa), np.where(s, xa, xb)
+    s = yb > yc
+    yb, yc, xb, xc = np.where(s, yc, yb), np.where(s, yb, yc), np.where(s, xc, xb), np.where(s, xb, xc)
+    s = ya > yb
+    ya, yb, xa, xb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, xb, xa), np.where(s, xa, xb)
+    return (ya, yb, yc), (xa, xb, xc)
+
+
+def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull_back: bool = False,
+              setup: _FaceSetup | None = None):
     """Generate fragments in bounded batches.
 
     Parameters
@@ -188,42 +205,53 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
 
     Yields
     ------
-    pixel : (k,) intp flat pixel index; face : (k,) intp; depth : (k,) float32
+    pixel : (k,) intp flat pixel index; face : (k,) intp; depth : (k,) float64
         One batch of fragments at a time. The final item yielded is a
         ``RasterStats``.
     """
     width, height = size
     faces = np.asarray(faces, dtype=np.intp)
+    faces_t = np.ascontiguousarray(faces.T)
+    if setup is None:
+        setup = _face_setup(xy, faces_t)
     n_deg = n_cull = n_spans = n_frags = 0
     for start in range(0, len(faces), FACE_BATCH):
-        fb = faces[start:start + FACE_BATCH]
-        keep, deg, cul, _ = _setup(xy, depth01, fb, cull_back)
-        n_deg += deg
-        n_cull += cul
+        stop = min(start + FACE_BATCH, len(faces))
+        area2 = setup.area2[start:stop]
+        x, y = setup.x[:, start:stop], setup.y[:, start:stop]
+        d = np.stack([depth01[faces_t[k, start:stop]] for k in range(3)])
+        finite = np.isfinite(area2) & np.all(np.isfinite(d), axis=0)
+        degenerate = ~finite | (area2 == 0)
+        keep = ~degenerate
+        if cull_back:
+            culled = keep & (area2 > 0)          # front-facing is area2 < 0 on the y-down raster
+            n_cull += int(culled.sum())
+            keep &= ~culled
+        n_deg += int(degenerate.sum())
+        # rows whose centres lie in [y_min, y_max): drop faces that cover no row first
+        with np.errstate(invalid="ignore"):
+            j0 = np.clip(np.ceil(np.minimum(np.minimum(y[0], y[1]), y[2]) - 0.5), 0, height)
+            j1 = np.clip(np.ceil(np.maximum(np.maximum(y[0], y[1]), y[2]) - 0.5), 0, height)
+        keep &= j1 > j0
         fid = np.flatnonzero(keep)
         if fid.size == 0:
             continue
-        tri = fb[fid]
-        x, y, d = xy[:, 0][tri], xy[:, 1][tri], depth01[tri]      # (f, 3)
+        x, y, d = x[:, fid], y[:, fid], d[:, fid]
+        j0, j1 = j0[fid].astype(np.intp), j1[fid].astype(np.intp)
         # sort corners by y: T (top), M (middle), B (bottom)
-        order = np.argsort(y, axis=1, kind="stable")
-        xs = np.take_along_axis(x, order, 1)
-        ys = np.take_along_axis(y, order, 1)
-        xT, xM, xB = xs.T
-        yT, yM, yB = ys.T
+        (yT, yM, yB), (xT, xM, xB) = _sort3(y, x)
         # is M right of the long edge T->B? then the long edge bounds spans on the left
         long_left = _edge(xT, yT, xB, yB, xM, yM) > 0
         # depth plane, relative to vertex 0
-        ex1, ey1 = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0]
-        ex2, ey2 = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0]
-        dd1, dd2 = d[:, 1] - d[:, 0], d[:, 2] - d[:, 0]
-        den = ex1 * ey2 - ex2 * ey1
+        ex1, ey1 = x[1] - x[0], y[1] - y[0]
+        ex2, ey2 = x[2] - x[0], y[2] - y[0]
+        dd1, dd2 = d[1] - d[0], d[2] - d[0]
+        den = area2[fid]
         gx = (ey2 * dd1 - ey1 * dd2) / den
         gy = (ex1 * dd2 - ex2 * dd1) / den
-        # rows whose centres lie in [yT, yB)
-        j0 = np.clip(np.ceil(yT - 0.5), 0, height).astype(np.intp)
-        j1 = np.clip(np.ceil(yB - 0.5), 0, height).astype(np.intp)
-        rows = np.maximum(j1 - j0, 0)
+        tri = fid
+        x, y, d = x.T, y.T, d.T                                    # (f, 3) views
+        rows = j1 - j0
         total_rows = int(rows.sum())
         if total_rows == 0:
             continue
@@ -322,7 +350,9 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     zbuf = np.full(width * height, _EMPTY, dtype=np.uint64)
     stats = None
     little = sys.byteorder == "little"
-    for item in fragments(xy, depth01, faces, size, cull_back):
+    ft = np.ascontiguousarray(faces.T)                          # (3, F): 1-D gathers are fastest
+    setup = _face_setup(xy, ft)
+    for item in fragments(xy, depth01, faces, size, cull_back, setup=setup):
         if isinstance(item, RasterStats):
             stats = item
             break
@@ -341,12 +371,10 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     rows, cols = np.nonzero((zbuf != _EMPTY).reshape(height, width))
     pixel = rows * width + cols
     face = (zbuf[pixel] & _LOW32).astype(np.intp)
-    ft = np.ascontiguousarray(faces.T)                          # (3, F): 1-D gathers are fastest
     corners = np.stack([ft[0][face], ft[1][face], ft[2][face]])  # (3, n)
     # screen-space barycentrics at pixel centres from per-face planes, relative to corner 0 (float64)
-    area2 = _face_area2(xy, faces)
-    x = xy[:, 0][faces]
-    y = xy[:, 1][faces]
+    area2 = setup.area2
+    x, y = setup.x.T, setup.y.T
     with np.errstate(divide="ignore", invalid="ignore"):       # degenerate faces never win a pixel
         inv = 1.0 / area2
         a1, b1 = (y[:, 2] - y[:, 0]) * inv, -(x[:, 2] - x[:, 0]) * inv
@@ -375,7 +403,7 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     face_sign = np.where(area2 > 0, -1.0, 1.0)
     return GBuffer(pixel=pixel, face=face, corners=corners, weights=weights, face_sign=face_sign,
                    xy=xy, inv_w=inv_w, view_depth=view_depth, faces=faces, perspective=perspective,
-                   size=(width, height), rows=rows, cols=cols, stats=stats)
+                   size=(width, height), rows=rows, cols=cols, stats=stats, culled=bool(cull_back))
 
 
 def _face_area2(xy, faces):

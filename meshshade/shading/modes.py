@@ -30,6 +30,7 @@ the two paths to each other.
 
 from __future__ import annotations
 
+import numexpr as ne
 import numpy as np
 
 from ..kernels import normalize, slerp
@@ -67,12 +68,16 @@ def _face_corner_light(gbuf, ctx) -> np.ndarray:
     return d if gbuf.all_front else d * gbuf.face_sign
 
 
-def _interp(weights, table, face):
-    """sum_k w_k table[k][face] for a (3, F) per-face table; (n,) float64."""
-    out = weights[0] * table[0][face]
-    out += weights[1] * table[1][face]
-    out += weights[2] * table[2][face]
-    return out
+def _interp(weights, table, face, clip=False):
+    """sum_k w_k table[k][face] for a (3, F) per-face table; (n,) float64.
+
+    One fused numexpr pass over the gathered values (fewer bytes touched per
+    pixel than separate NumPy passes; PERFORMANCE.md).
+    """
+    env = {"w0": weights[0], "w1": weights[1], "w2": weights[2],
+           "c0": table[0][face], "c1": table[1][face], "c2": table[2][face]}
+    expr = "w0 * c0 + w1 * c1 + w2 * c2"
+    return ne.evaluate(f"where({expr} > 0, {expr}, 0)" if clip else expr, local_dict=env)
 
 
 # ------------------------------------------------------------------ flat
@@ -134,8 +139,8 @@ def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
     (the article's sine profile "is five facets, not four"). Duff (1979):
     I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
     """
-    values = _interp(gbuf.weights, _face_corner_light(gbuf, ctx), gbuf.face)
-    return _finish("gouraud-signed", gbuf, np.maximum(values, 0.0, out=values))
+    values = _interp(gbuf.weights, _face_corner_light(gbuf, ctx), gbuf.face, clip=True)
+    return _finish("gouraud-signed", gbuf, values)
 
 
 # ------------------------------------------------------------------ Phong
@@ -181,17 +186,15 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     """
     w, face = gbuf.weights, gbuf.face
     g = ctx.mesh.gram
-    num = _interp(w, _face_corner_light(gbuf, ctx), face)
+    d = _face_corner_light(gbuf, ctx)
+    env = {"w0": w[0], "w1": w[1], "w2": w[2], "g12": g[1, 2][face], "g02": g[0, 2][face],
+           "g01": g[0, 1][face], "d0": d[0][face], "d1": d[1][face], "d2": d[2][face],
+           "m": _PHONG_GRAM_MIN_S2}
     # s^2 = |sum w_k N_k|^2 = sum_jk w_j w_k G_jk, with G_kk = 1 for unit normals
-    s2 = w[0] * w[0] + w[1] * w[1]
-    s2 += w[2] * w[2]
-    cross = w[1] * w[2] * g[1, 2][face]
-    cross += w[0] * w[2] * g[0, 2][face]
-    cross += w[0] * w[1] * g[0, 1][face]
-    s2 += 2.0 * cross
+    s2 = ne.evaluate("w0*w0 + w1*w1 + w2*w2 + 2*(w1*w2*g12 + w0*w2*g02 + w0*w1*g01)", local_dict=env)
     hard = np.flatnonzero(s2 < _PHONG_GRAM_MIN_S2)
-    np.maximum(s2, _PHONG_GRAM_MIN_S2, out=s2)
-    values = num / np.sqrt(s2)
+    env["s2"] = s2
+    values = ne.evaluate("(w0*d0 + w1*d1 + w2*d2) / sqrt(where(s2 > m, s2, m))", local_dict=env)
     short_count = 0
     if hard.size:
         n_hard, short = _phong_vector(gbuf, ctx, hard)
@@ -381,14 +384,20 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     inv_width = np.divide(1.0, width, out=np.zeros_like(width), where=width != 0)
     hard_run = (th_long > _SLERP_FAST_MAX_ANGLE) | (th_short > _SLERP_FAST_MAX_ANGLE) | \
         (th_s > _SLERP_FAST_MAX_ANGLE)
-    # ---- per pixel: only the span slerp
-    s = np.clip((gbuf.cols + 0.5 - x_long[run_of]) * inv_width[run_of], 0.0, 1.0)
+    # ---- per pixel: only the span slerp, in one fused pass:
+    # s along the span; c1 = sin(s theta)/sin theta and c0 = cos(s theta) - cos theta c1
+    # with sin, cos from t = tan(s theta / 2); I = c0 I_long + c1 I_short
+    env = {"col": gbuf.cols, "xl": x_long[run_of], "iw": inv_width[run_of], "th": th_s[run_of],
+           "isn": inv_sin_s[run_of], "cs": cos_s[run_of], "il": i_long[run_of], "ish": i_short[run_of]}
+    s_expr = "where(s0 < 0, 0, where(s0 > 1, 1, s0))"
+    env["s0"] = ne.evaluate("(col + 0.5 - xl) * iw", local_dict=env)
+    s = ne.evaluate(s_expr, local_dict=env)
     if gbuf.perspective:
         ql, qs = q_long[run_of], q_short[run_of]
         s = s * qs / ((1 - s) * ql + s * qs)
-    e0, e1 = _slerp_coefficients(s, th_s[run_of], inv_sin_s[run_of], cos_s[run_of])
-    values = e0 * i_long[run_of]
-    values += e1 * i_short[run_of]
+    env["t"] = np.tan(0.5 * s * env["th"])
+    values = ne.evaluate("(2*r - 1 - cs * 2*t*r*isn) * il + 2*t*r*isn * ish",
+                         local_dict={**env, "r": ne.evaluate("1 / (1 + t*t)", local_dict=env)})
     fallback_count = 0
     hard = np.flatnonzero(hard_run[run_of])
     if hard.size:
