@@ -73,7 +73,11 @@ class Mesh:
 
     @cached_property
     def gram(self) -> np.ndarray:
-        """(3, 3, F) float64: dot products N_i . N_j of each face's corner normals."""
+        """(3, 3, F) float64: dot products N_i . N_j of each face's corner normals.
+
+        The diagonal is 1 for unit normals; it is stored so that lookups by
+        corner slot (i, j) need no special case.
+        """
         n = self.vertex_normals
         c = [n[self.faces_t[k]] for k in range(3)]
         g = np.empty((3, 3, len(self.faces)))
@@ -96,3 +100,11 @@ class Mesh:
             for j in range(i + 1, 3):
                 a[i, j] = a[j, i] = angle_between(c[i], c[j])
         return a
+
+    @cached_property
+    def edge_trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """(cos theta, 1 / sin theta) of ``edge_angles``, each (3, 3, F); 1/sin is 0
+        where theta = 0 (equal normals, where slerp is exact with c0 = 1, c1 = 0)."""
+        a = self.edge_angles
+        s = np.sin(a)
+        return np.cos(a), np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)

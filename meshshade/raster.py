@@ -22,6 +22,7 @@ import sys
 from dataclasses import dataclass
 from functools import cached_property
 
+import numexpr as ne
 import numpy as np
 
 __all__ = ["GBuffer", "rasterize", "fragments", "RasterStats"]
@@ -69,8 +70,9 @@ class GBuffer:
         Their row and column.
     face : (n,) intp
         Triangle per covered pixel.
-    corners : (3, n) intp
-        Vertex indices of that triangle, shared by every mode's gathers.
+    corners : (3, n) intp, lazy
+        Vertex indices of that triangle (the fast shading passes gather
+        per-face tables by ``face`` instead).
     weights : (3, n) float64
         Interpolation weights of the three corners: barycentric at the pixel
         centre, clamped to >= 0 and renormalised; perspective-correct for a
@@ -94,7 +96,6 @@ class GBuffer:
 
     pixel: np.ndarray
     face: np.ndarray
-    corners: np.ndarray
     weights: np.ndarray
     face_sign: np.ndarray
     xy: np.ndarray
@@ -118,6 +119,11 @@ class GBuffer:
         out = np.full(self.size[0] * self.size[1], -1, dtype=np.int64)
         out[self.pixel] = self.face
         return out.reshape(self.shape)
+
+    @cached_property
+    def corners(self) -> np.ndarray:
+        ft = np.ascontiguousarray(self.faces.T)
+        return np.stack([ft[0][self.face], ft[1][self.face], ft[2][self.face]])
 
     @cached_property
     def mask(self) -> np.ndarray:
@@ -371,37 +377,34 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     rows, cols = np.nonzero((zbuf != _EMPTY).reshape(height, width))
     pixel = rows * width + cols
     face = (zbuf[pixel] & _LOW32).astype(np.intp)
-    corners = np.stack([ft[0][face], ft[1][face], ft[2][face]])  # (3, n)
     # screen-space barycentrics at pixel centres from per-face planes, relative to corner 0 (float64)
     area2 = setup.area2
-    x, y = setup.x.T, setup.y.T
     with np.errstate(divide="ignore", invalid="ignore"):       # degenerate faces never win a pixel
         inv = 1.0 / area2
-        a1, b1 = (y[:, 2] - y[:, 0]) * inv, -(x[:, 2] - x[:, 0]) * inv
-        a2, b2 = -(y[:, 1] - y[:, 0]) * inv, (x[:, 1] - x[:, 0]) * inv
-    qx = cols + (0.5 - x[:, 0][face])
-    qy = rows + (0.5 - y[:, 0][face])
+        env = {"x0": setup.x[0][face], "y0": setup.y[0][face], "col": cols, "row": rows,
+               "a1": ((setup.y[2] - setup.y[0]) * inv)[face], "b1": (-(setup.x[2] - setup.x[0]) * inv)[face],
+               "a2": (-(setup.y[1] - setup.y[0]) * inv)[face], "b2": ((setup.x[1] - setup.x[0]) * inv)[face]}
+    env["qx"] = ne.evaluate("col + (0.5 - x0)", local_dict=env)
+    env["qy"] = ne.evaluate("row + (0.5 - y0)", local_dict=env)
     weights = np.empty((3, pixel.size))
-    w0, w1, w2 = weights
-    np.multiply(a1[face], qx, out=w1)
-    w1 += b1[face] * qy
-    np.multiply(a2[face], qx, out=w2)
-    w2 += b2[face] * qy
-    np.subtract(1.0, w1, out=w0)
-    w0 -= w2
+    ne.evaluate("a1 * qx + b1 * qy", local_dict=env, out=weights[1])
+    ne.evaluate("a2 * qx + b2 * qy", local_dict=env, out=weights[2])
+    w1, w2 = weights[1], weights[2]
+    ne.evaluate("1.0 - w1 - w2", out=weights[0])
+    w0 = weights[0]
     # clamp and renormalise; only pixels with a negative weight need it
-    low = np.flatnonzero(np.minimum(np.minimum(w0, w1), w2) < 0)
+    low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)"))
     if low.size:
         wl = np.maximum(weights[:, low], 0.0)
         weights[:, low] = wl / wl.sum(axis=0)
     if perspective:
         # perspective-correct: weight_k / w_k, renormalised (1/w is screen-linear)
         for k in range(3):
-            weights[k] *= inv_w[corners[k]]
+            weights[k] *= inv_w[ft[k][face]]
         q = weights.sum(axis=0)
         weights /= q
     face_sign = np.where(area2 > 0, -1.0, 1.0)
-    return GBuffer(pixel=pixel, face=face, corners=corners, weights=weights, face_sign=face_sign,
+    return GBuffer(pixel=pixel, face=face, weights=weights, face_sign=face_sign,
                    xy=xy, inv_w=inv_w, view_depth=view_depth, faces=faces, perspective=perspective,
                    size=(width, height), rows=rows, cols=cols, stats=stats, culled=bool(cull_back))
 

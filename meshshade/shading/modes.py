@@ -312,9 +312,18 @@ def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     return c0, c1
 
 
-def _inv_sin(theta):
-    s = np.sin(theta)
-    return np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)
+def _sort3_slots(y):
+    """Corner slots (0, 1, 2) of three y columns, sorted by y with a stable network."""
+    ya, yb, yc = y
+    sa = np.zeros(ya.shape, dtype=np.intp)
+    sb, sc = sa + 1, sa + 2
+    s = ya > yb
+    ya, yb, sa, sb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, sb, sa), np.where(s, sa, sb)
+    s = yb > yc
+    yb, yc, sb, sc = np.where(s, yc, yb), np.where(s, yb, yc), np.where(s, sc, sb), np.where(s, sb, sc)
+    s = ya > yb
+    sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
+    return sa, sb, sc
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
@@ -339,9 +348,6 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
         return _finish("slerp", gbuf, np.zeros(0), np.zeros((0, 3)) if ctx.want_normals else None,
                        antiparallel_fallback=0)
     mesh = ctx.mesh
-    # ---- per-face tables for this frame: corners sorted by raster y (T, M, B)
-    ft = mesh.faces_t
-    order = np.argsort(gbuf.xy[:, 1][ft], axis=0, kind="stable")        # (3, F) corner slots
     d = _face_corner_light(gbuf, ctx)
     # ---- runs: consecutive pixels of one face on one row share the edge slerps
     start = np.ones(n_pix, dtype=bool)
@@ -350,25 +356,35 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     run_of = np.cumsum(start) - 1
     rf = face[run_first]                                                  # face of each run
     ry = gbuf.rows[run_first] + 0.5
-    oT, oM, oB = order[0][rf], order[1][rf], order[2][rf]                 # corner slots per run
-    vid = ft[:, rf]                                                       # (3, runs) vertex ids
+    # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2
+    ft = mesh.faces_t
+    vid = [ft[k][rf] for k in range(3)]
+    ys = [gbuf.xy[:, 1][v] for v in vid]
+    oT, oM, oB = _sort3_slots(ys)
     runs = np.arange(rf.size)
+    vid = np.stack(vid)
     vT, vM, vB = vid[oT, runs], vid[oM, runs], vid[oB, runs]
     xy = gbuf.xy
-    upper = ry < xy[vM, 1]
+    upper = ry < xy[:, 1][vM]
     oA, oC = np.where(upper, oT, oM), np.where(upper, oM, oB)
     vA, vC = np.where(upper, vT, vM), np.where(upper, vM, vB)
-    u, v, _, x_long, x_short = _walk(np.zeros_like(ry), ry, xy[vT], xy[vB], xy[vA], xy[vC])
+    X, Y = xy[:, 0], xy[:, 1]                                             # 1-D gathers beat (n, 2) rows
+    xT, yT, xB, yB = X[vT], Y[vT], X[vB], Y[vB]
+    xA, yA, xC, yC = X[vA], Y[vA], X[vC], Y[vC]
+    u = _ratio(ry - yT, yB - yT)
+    v = _ratio(ry - yA, yC - yA)
+    x_long = xT + u * (xB - xT)
+    x_short = xA + v * (xC - xA)
     if gbuf.perspective:
         q = gbuf.inv_w
         q_long = (1 - u) * q[vT] + u * q[vB]
         q_short = (1 - v) * q[vA] + v * q[vC]
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
     ang, g = mesh.edge_angles, mesh.gram
-    th_long = ang[oT, oB, rf]
-    th_short = ang[oA, oC, rf]
-    a0, a1 = _slerp_coefficients(u, th_long, _inv_sin(th_long), np.cos(th_long))
-    b0, b1 = _slerp_coefficients(v, th_short, _inv_sin(th_short), np.cos(th_short))
+    cos_e, isin_e = mesh.edge_trig
+    th_long, th_short = ang[oT, oB, rf], ang[oA, oC, rf]
+    a0, a1 = _slerp_coefficients(u, th_long, isin_e[oT, oB, rf], cos_e[oT, oB, rf])
+    b0, b1 = _slerp_coefficients(v, th_short, isin_e[oA, oC, rf], cos_e[oA, oC, rf])
     i_long = a0 * d[oT, rf] + a1 * d[oB, rf]
     i_short = b0 * d[oA, rf] + b1 * d[oC, rf]
     # cos of the span angle: N_long . N_short from the corner-normal dot products
