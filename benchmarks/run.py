@@ -168,7 +168,8 @@ from meshshade.camera import frame_camera
 from meshshade.mesh import Mesh
 from meshshade.pipeline import DEFAULT_LIGHT, shade_mesh
 m = Sphere(1.0).tessellate({facets})
-mesh = Mesh(np.asarray(m.vertices), np.asarray(m.faces), np.asarray(m.vertex_normals))
+mesh = Mesh(np.array(m.vertices), np.array(m.faces), np.array(m.vertex_normals))
+del m   # the trimesh object is not part of a frame
 cam = frame_camera(np.zeros(3), 1.0, ({size}, {size}))
 modes = ("flat", "gouraud", "phong", "slerp")
 t0 = time.perf_counter(); shade_mesh(mesh, cam, DEFAULT_LIGHT, modes); cold = time.perf_counter() - t0

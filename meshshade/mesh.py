@@ -73,37 +73,26 @@ class Mesh:
 
     @cached_property
     def gram(self) -> np.ndarray:
-        """(3, 3, F) float64: dot products N_i . N_j of each face's corner normals.
-
-        The diagonal is 1 for unit normals; it is stored so that lookups by
-        corner slot (i, j) need no special case.
-        """
+        """(3, F) float64: N_i . N_j of each face's corner normals, for the pair of
+        corners opposite corner k = 3 - i - j (the diagonal is 1 for unit normals)."""
         n = self.vertex_normals
         c = [n[self.faces_t[k]] for k in range(3)]
-        g = np.empty((3, 3, len(self.faces)))
-        for i in range(3):
-            g[i, i] = np.einsum("ij,ij->i", c[i], c[i])
-            for j in range(i + 1, 3):
-                g[i, j] = g[j, i] = np.einsum("ij,ij->i", c[i], c[j])
-        return g
+        return np.stack([np.einsum("ij,ij->i", c[1], c[2]), np.einsum("ij,ij->i", c[0], c[2]),
+                         np.einsum("ij,ij->i", c[0], c[1])])
 
     @cached_property
     def edge_angles(self) -> np.ndarray:
-        """(3, 3, F) float64: angle between corner normals i and j, by Kahan's
-        ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and pi; no acos)."""
+        """(3, F) float64: angle between the corner normals opposite corner k, by
+        Kahan's ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and pi; no acos)."""
         from .kernels import angle_between
 
         n = self.vertex_normals
         c = [n[self.faces_t[k]] for k in range(3)]
-        a = np.zeros((3, 3, len(self.faces)))
-        for i in range(3):
-            for j in range(i + 1, 3):
-                a[i, j] = a[j, i] = angle_between(c[i], c[j])
-        return a
+        return np.stack([angle_between(c[1], c[2]), angle_between(c[0], c[2]), angle_between(c[0], c[1])])
 
     @cached_property
     def edge_trig(self) -> tuple[np.ndarray, np.ndarray]:
-        """(cos theta, 1 / sin theta) of ``edge_angles``, each (3, 3, F); 1/sin is 0
+        """(cos theta, 1 / sin theta) of ``edge_angles``, each (3, F); 1/sin is 0
         where theta = 0 (equal normals, where slerp is exact with c0 = 1, c1 = 0)."""
         a = self.edge_angles
         s = np.sin(a)

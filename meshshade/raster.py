@@ -34,7 +34,7 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 #: rasterizer's temporary memory whatever the mesh size (PERFORMANCE.md:
 #: batches of triangles, folded into one packed z-buffer, give the same image).
 FACE_BATCH = 1 << 18
-FRAGMENT_BATCH = 1 << 22
+FRAGMENT_BATCH = 1 << 21
 
 
 @dataclass(frozen=True)

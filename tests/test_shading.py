@@ -187,3 +187,12 @@ def test_fast_intensities_equal_the_explicit_vector_normals(shape, facets, proje
     for m in ("flat", "phong", "slerp"):
         res = r.modes[m]
         np.testing.assert_allclose(res.values, np.maximum(res.normal @ light, 0), atol=1e-12, rtol=0)
+
+
+def test_chunked_slerp_equals_one_chunk(monkeypatch):
+    import meshshade.shading.modes as modes
+
+    req = RenderRequest(shape="sphere", facets=12, size=(64, 48), modes=("slerp",), scores=False)
+    whole = render(req).modes["slerp"].values
+    monkeypatch.setattr(modes, "PIXEL_CHUNK", 97)          # chunks split runs mid-span
+    np.testing.assert_allclose(render(req).modes["slerp"].values, whole, atol=1e-15, rtol=0)

@@ -48,6 +48,10 @@ PHONG_MIN_LENGTH = 1e-8
 #: ~1e-14 relative accuracy, so those pixels use the explicit vector path.
 _PHONG_GRAM_MIN_S2 = 1e-2
 
+#: Pixels shaded at once by the chunked passes: bounds their temporaries
+#: (~100 bytes per pixel per array) whatever the image size.
+PIXEL_CHUNK = 1 << 20
+
 #: Edge or span normals closer to antiparallel than this (pi - theta) take the
 #: explicit vector path, with its face-normal arc fallback.
 _SLERP_FAST_MAX_ANGLE = np.pi - 1e-4
@@ -187,8 +191,8 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     w, face = gbuf.weights, gbuf.face
     g = ctx.mesh.gram
     d = _face_corner_light(gbuf, ctx)
-    env = {"w0": w[0], "w1": w[1], "w2": w[2], "g12": g[1, 2][face], "g02": g[0, 2][face],
-           "g01": g[0, 1][face], "d0": d[0][face], "d1": d[1][face], "d2": d[2][face],
+    env = {"w0": w[0], "w1": w[1], "w2": w[2], "g12": g[0][face], "g02": g[1][face],
+           "g01": g[2][face], "d0": d[0][face], "d1": d[1][face], "d2": d[2][face],
            "m": _PHONG_GRAM_MIN_S2}
     # s^2 = |sum w_k N_k|^2 = sum_jk w_j w_k G_jk, with G_kk = 1 for unit normals
     s2 = ne.evaluate("w0*w0 + w1*w1 + w2*w2 + 2*(w1*w2*g12 + w0*w2*g02 + w0*w1*g01)", local_dict=env)
@@ -326,36 +330,19 @@ def _sort3_slots(y):
     return sa, sb, sc
 
 
-def shade_slerp(gbuf, ctx) -> ModeResult:
-    """Equal-angle (slerp) interpolation in the scanline form.
-
-    Slerp along the two edges the scanline crosses, then along the span
-    (``slerp_normals`` is the explicit form; see the module docstring for how
-    intensities are computed from the same quantities without vectors).
-
-    This form depends on the triangle's orientation on screen: rotating a
-    triangle on screen changes which edges a scanline crosses, and so the
-    result (by up to ~1e-2 rad for vertex normals ~1 rad apart; NUMERICS.md).
-    It is the classic generalisation of Phong's scanline walk, not the
-    orientation-independent spherical average of Buss & Fillmore (2001).
-
-    Antiparallel ends take an arc through the face normal; the count is in
-    ``diagnostics["antiparallel_fallback"]`` (pixels where any of the three
-    slerps used it).
-    """
-    face, n_pix = gbuf.face, gbuf.face.size
-    if n_pix == 0:
-        return _finish("slerp", gbuf, np.zeros(0), np.zeros((0, 3)) if ctx.want_normals else None,
-                       antiparallel_fallback=0)
+def _slerp_chunk(gbuf, ctx, d, lo, hi):
+    """Slerp intensities (k,) of covered pixels lo..hi by the scalar run-length form,
+    and the chunk-relative indices of pixels that need the explicit vector path."""
+    face, rows, cols = gbuf.face[lo:hi], gbuf.rows[lo:hi], gbuf.cols[lo:hi]
+    n_pix = hi - lo
     mesh = ctx.mesh
-    d = _face_corner_light(gbuf, ctx)
     # ---- runs: consecutive pixels of one face on one row share the edge slerps
     start = np.ones(n_pix, dtype=bool)
-    start[1:] = (face[1:] != face[:-1]) | (gbuf.rows[1:] != gbuf.rows[:-1])
+    start[1:] = (face[1:] != face[:-1]) | (rows[1:] != rows[:-1])
     run_first = np.flatnonzero(start)
     run_of = np.cumsum(start) - 1
     rf = face[run_first]                                                  # face of each run
-    ry = gbuf.rows[run_first] + 0.5
+    ry = rows[run_first] + 0.5
     # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2
     ft = mesh.faces_t
     vid = [ft[k][rf] for k in range(3)]
@@ -380,16 +367,21 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
         q_long = (1 - u) * q[vT] + u * q[vB]
         q_short = (1 - v) * q[vA] + v * q[vC]
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
+    # per-mesh pair tables are indexed by the corner opposite the pair: 3 - i - j
     ang, g = mesh.edge_angles, mesh.gram
     cos_e, isin_e = mesh.edge_trig
-    th_long, th_short = ang[oT, oB, rf], ang[oA, oC, rf]
-    a0, a1 = _slerp_coefficients(u, th_long, isin_e[oT, oB, rf], cos_e[oT, oB, rf])
-    b0, b1 = _slerp_coefficients(v, th_short, isin_e[oA, oC, rf], cos_e[oA, oC, rf])
+    p_long, p_short = 3 - oT - oB, 3 - oA - oC
+    th_long, th_short = ang[p_long, rf], ang[p_short, rf]
+    a0, a1 = _slerp_coefficients(u, th_long, isin_e[p_long, rf], cos_e[p_long, rf])
+    b0, b1 = _slerp_coefficients(v, th_short, isin_e[p_short, rf], cos_e[p_short, rf])
     i_long = a0 * d[oT, rf] + a1 * d[oB, rf]
     i_short = b0 * d[oA, rf] + b1 * d[oC, rf]
     # cos of the span angle: N_long . N_short from the corner-normal dot products
-    cos_s = (a0 * b0 * g[oT, oA, rf] + a0 * b1 * g[oT, oC, rf]
-             + a1 * b0 * g[oB, oA, rf] + a1 * b1 * g[oB, oC, rf])
+    # above the middle corner A = T (N_T . N_A = 1); below it C = B (N_B . N_C = 1)
+    g_ta = np.where(upper, 1.0, g[3 - oT - oM, rf])
+    g_bc = np.where(upper, g[3 - oB - oM, rf], 1.0)
+    cos_s = (a0 * b0 * g_ta + a0 * b1 * g[3 - oT - oC, rf]
+             + a1 * b0 * g[3 - oB - oA, rf] + a1 * b1 * g_bc)
     np.clip(cos_s, -1.0, 1.0, out=cos_s)
     th_s = np.arccos(cos_s)
     # sin(theta_s) through the same half-angle form as the numerators, so their
@@ -403,7 +395,7 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     # ---- per pixel: only the span slerp, in one fused pass:
     # s along the span; c1 = sin(s theta)/sin theta and c0 = cos(s theta) - cos theta c1
     # with sin, cos from t = tan(s theta / 2); I = c0 I_long + c1 I_short
-    env = {"col": gbuf.cols, "xl": x_long[run_of], "iw": inv_width[run_of], "th": th_s[run_of],
+    env = {"col": cols, "xl": x_long[run_of], "iw": inv_width[run_of], "th": th_s[run_of],
            "isn": inv_sin_s[run_of], "cs": cos_s[run_of], "il": i_long[run_of], "ish": i_short[run_of]}
     s_expr = "where(s0 < 0, 0, where(s0 > 1, 1, s0))"
     env["s0"] = ne.evaluate("(col + 0.5 - xl) * iw", local_dict=env)
@@ -414,8 +406,38 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     env["t"] = np.tan(0.5 * s * env["th"])
     values = ne.evaluate("(2*r - 1 - cs * 2*t*r*isn) * il + 2*t*r*isn * ish",
                          local_dict={**env, "r": ne.evaluate("1 / (1 + t*t)", local_dict=env)})
+    values = np.maximum(values, 0.0, out=values)
+    return values, np.flatnonzero(hard_run[run_of])
+
+
+def shade_slerp(gbuf, ctx) -> ModeResult:
+    """Equal-angle (slerp) interpolation in the scanline form.
+
+    Slerp along the two edges the scanline crosses, then along the span
+    (``slerp_normals`` is the explicit form; see the module docstring for how
+    intensities are computed from the same quantities without vectors).
+
+    This form depends on the triangle's orientation on screen: rotating a
+    triangle on screen changes which edges a scanline crosses, and so the
+    result (by up to ~1e-2 rad for vertex normals ~1 rad apart; NUMERICS.md).
+    It is the classic generalisation of Phong's scanline walk, not the
+    orientation-independent spherical average of Buss & Fillmore (2001).
+
+    Antiparallel ends take an arc through the face normal; the count is in
+    ``diagnostics["antiparallel_fallback"]`` (pixels where any of the three
+    slerps used it).
+    """
+    n_pix = gbuf.face.size
+    d = _face_corner_light(gbuf, ctx)
+    values = np.empty(n_pix)
+    hard_parts = []
+    # bounded memory: the per-run and per-pixel temporaries live for one chunk of pixels
+    for lo in range(0, n_pix, PIXEL_CHUNK):
+        hi = min(lo + PIXEL_CHUNK, n_pix)
+        values[lo:hi], hard = _slerp_chunk(gbuf, ctx, d, lo, hi)
+        hard_parts.append(hard + lo)
+    hard = np.concatenate(hard_parts) if hard_parts else np.zeros(0, dtype=np.intp)
     fallback_count = 0
-    hard = np.flatnonzero(hard_run[run_of])
     if hard.size:
         n_hard, anti = slerp_normals(gbuf, ctx, hard)
         values[hard] = n_hard @ ctx.light
