@@ -20,7 +20,6 @@ import json
 import math
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -159,7 +158,7 @@ def bench_vtk(vtk: VTKScene, runs):
 
 # ---------------------------------------------------------------- fresh-process figures
 CHILD = r"""
-import json, resource, sys, time
+import json, sys, time
 t_import = time.perf_counter()
 sys.path.insert(0, {root!r})
 import numpy as np
@@ -176,13 +175,17 @@ t0 = time.perf_counter(); shade_mesh(mesh, cam, DEFAULT_LIGHT, modes); cold = ti
 steady = []
 for _ in range(7):
     t0 = time.perf_counter(); shade_mesh(mesh, cam, DEFAULT_LIGHT, modes); steady.append(time.perf_counter() - t0)
+# VmHWM, not ru_maxrss: ru_maxrss survives fork+exec from the (large) parent
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
 print(json.dumps({{"cold_ms": cold * 1e3, "steady_ms": float(np.median(steady)) * 1e3,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+                  "peak_rss_mb": int(hwm) / 1024}}))
 """
 
 
 def fresh_process(facets, size):
-    env = dict(os.environ)
+    # a user's process: the default allocator (no MALLOC_* settings), so RSS and the
+    # cold frame are what they would see
+    env = {k: v for k, v in os.environ.items() if k not in MALLOC_ENV}
     out = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT), facets=facets, size=size)],
                          capture_output=True, text=True, env=env, timeout=600)
     if out.returncode:

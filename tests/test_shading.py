@@ -175,18 +175,25 @@ def test_sphere_psnr_matches_independent_renderer(facets):
         assert abs(r.scores[mode].psnr_surface - expect) < 0.1, (mode, r.scores[mode].psnr_surface, expect)
 
 
-@pytest.mark.parametrize("shape,facets", CASES + [("sine", 2), ("cylinder", 5)])
+# (sphere, 96) and (sine2, 40) have more faces than covered pixels, which switches the
+# passes from per-face tables to per-pixel vertex gathers
+@pytest.mark.parametrize("shape,facets", CASES + [("sine", 2), ("cylinder", 5), ("sphere", 96), ("sine2", 40)])
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 def test_fast_intensities_equal_the_explicit_vector_normals(shape, facets, projection):
     """Phong (Duff's identity with per-face dot products) and slerp (scalar run-length
     form) compute intensities without normals; the explicit per-pixel normals, computed
     independently by lerp/slerp of vectors, must light to the same values."""
-    r = render(RenderRequest(shape=shape, facets=facets, size=(40, 56), modes=("flat", "phong", "slerp"),
+    r = render(RenderRequest(shape=shape, facets=facets, size=(40, 56), modes=("flat", "gouraud", "phong", "slerp"),
                              projection=projection, light=(-1.0, 0.4, 0.6), eye=(1.0, 2.0, 4.0)))
     light = np.array(r.request.light)
     for m in ("flat", "phong", "slerp"):
         res = r.modes[m]
         np.testing.assert_allclose(res.values, np.maximum(res.normal @ light, 0), atol=1e-12, rtol=0)
+    # and the Gouraud passes against corner intensities gathered here
+    g = r.gbuffer
+    d = (np.asarray(r.mesh.vertex_normals) @ light)[g.corners] * g.face_sign[g.face]
+    np.testing.assert_allclose(r.modes["gouraud"].values, np.einsum("kn,kn->n", g.weights, np.maximum(d, 0)),
+                               atol=1e-14, rtol=0)
 
 
 def test_chunked_slerp_equals_one_chunk(monkeypatch):

@@ -66,20 +66,37 @@ def _pixel_sign(gbuf) -> np.ndarray | float:
     return 1.0 if gbuf.all_front else gbuf.face_sign[gbuf.face]
 
 
-def _face_corner_light(gbuf, ctx) -> np.ndarray:
-    """(3, F) unclipped N . L at each face's corners, flipped on back faces."""
-    d = ctx.vertex_light[ctx.mesh.faces_t]
-    return d if gbuf.all_front else d * gbuf.face_sign
+def _corner_light(gbuf, ctx, clip=False) -> list[np.ndarray]:
+    """Unclipped (or vertex-clipped) N . L at the three corners of each covered pixel's
+    face, flipped on back faces: three (n,) arrays.
+
+    With fewer faces than pixels a (3, F) per-face table is built and gathered by
+    face; with more faces than pixels (fine meshes, small images) the vertex values
+    are gathered per pixel instead, so the cost follows whichever is smaller.
+    """
+    face, ft = gbuf.face, ctx.mesh.faces_t
+    if len(gbuf.faces) <= face.size:
+        table = ctx.vertex_light[ft]
+        if not gbuf.all_front:
+            table = table * gbuf.face_sign
+        if clip:
+            table = np.maximum(table, 0.0)
+        return [table[k][face] for k in range(3)]
+    out = [ctx.vertex_light[ft[k][face]] for k in range(3)]
+    if not gbuf.all_front:
+        sign = gbuf.face_sign[face]
+        out = [c * sign for c in out]
+    return [np.maximum(c, 0.0) for c in out] if clip else out
 
 
-def _interp(weights, table, face, clip=False):
-    """sum_k w_k table[k][face] for a (3, F) per-face table; (n,) float64.
+def _interp(weights, corners, clip=False):
+    """sum_k w_k c_k for per-pixel corner values; (n,) float64.
 
-    One fused numexpr pass over the gathered values (fewer bytes touched per
-    pixel than separate NumPy passes; PERFORMANCE.md).
+    One fused numexpr pass (fewer bytes touched per pixel than separate NumPy
+    passes; PERFORMANCE.md).
     """
     env = {"w0": weights[0], "w1": weights[1], "w2": weights[2],
-           "c0": table[0][face], "c1": table[1][face], "c2": table[2][face]}
+           "c0": corners[0], "c1": corners[1], "c2": corners[2]}
     expr = "w0 * c0 + w1 * c1 + w2 * c2"
     return ne.evaluate(f"where({expr} > 0, {expr}, 0)" if clip else expr, local_dict=env)
 
@@ -91,10 +108,13 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     Values are constant per face: one per-face intensity, gathered.
     """
     fn = ctx.mesh.face_normals
-    per_face = fn @ ctx.light
-    if not gbuf.all_front:
-        per_face = per_face * gbuf.face_sign
-    values = np.maximum(per_face, 0.0)[gbuf.face]
+    if len(fn) <= gbuf.face.size:
+        per_face = fn @ ctx.light
+        if not gbuf.all_front:
+            per_face = per_face * gbuf.face_sign
+        values = np.maximum(per_face, 0.0)[gbuf.face]
+    else:                                                  # more faces than pixels
+        values = np.maximum((fn[gbuf.face] @ ctx.light) * _pixel_sign(gbuf), 0.0)
     normal = None
     if ctx.want_normals:
         normal = fn[gbuf.face] * np.reshape(_pixel_sign(gbuf), (-1, 1))
@@ -132,8 +152,7 @@ def shade_gouraud(gbuf, ctx) -> ModeResult:
     I_Phong * s = I_G holds only on faces with no clipped vertex; elsewhere
     I_Phong * s <= I_G (NUMERICS.md).
     """
-    clipped = np.maximum(_face_corner_light(gbuf, ctx), 0.0)
-    return _finish("gouraud", gbuf, _interp(gbuf.weights, clipped, gbuf.face))
+    return _finish("gouraud", gbuf, _interp(gbuf.weights, _corner_light(gbuf, ctx, clip=True)))
 
 
 def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
@@ -143,7 +162,7 @@ def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
     (the article's sine profile "is five facets, not four"). Duff (1979):
     I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
     """
-    values = _interp(gbuf.weights, _face_corner_light(gbuf, ctx), gbuf.face, clip=True)
+    values = _interp(gbuf.weights, _corner_light(gbuf, ctx), clip=True)
     return _finish("gouraud-signed", gbuf, values)
 
 
@@ -190,9 +209,9 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     """
     w, face = gbuf.weights, gbuf.face
     g = ctx.mesh.gram
-    d = _face_corner_light(gbuf, ctx)
+    d = _corner_light(gbuf, ctx)
     env = {"w0": w[0], "w1": w[1], "w2": w[2], "g12": g[0][face], "g02": g[1][face],
-           "g01": g[2][face], "d0": d[0][face], "d1": d[1][face], "d2": d[2][face],
+           "g01": g[2][face], "d0": d[0], "d1": d[1], "d2": d[2],
            "m": _PHONG_GRAM_MIN_S2}
     # s^2 = |sum w_k N_k|^2 = sum_jk w_j w_k G_jk, with G_kk = 1 for unit normals
     s2 = ne.evaluate("w0*w0 + w1*w1 + w2*w2 + 2*(w1*w2*g12 + w0*w2*g02 + w0*w1*g01)", local_dict=env)
@@ -330,7 +349,7 @@ def _sort3_slots(y):
     return sa, sb, sc
 
 
-def _slerp_chunk(gbuf, ctx, d, lo, hi):
+def _slerp_chunk(gbuf, ctx, lo, hi):
     """Slerp intensities (k,) of covered pixels lo..hi by the scalar run-length form,
     and the chunk-relative indices of pixels that need the explicit vector path."""
     face, rows, cols = gbuf.face[lo:hi], gbuf.rows[lo:hi], gbuf.cols[lo:hi]
@@ -374,8 +393,13 @@ def _slerp_chunk(gbuf, ctx, d, lo, hi):
     th_long, th_short = ang[p_long, rf], ang[p_short, rf]
     a0, a1 = _slerp_coefficients(u, th_long, isin_e[p_long, rf], cos_e[p_long, rf])
     b0, b1 = _slerp_coefficients(v, th_short, isin_e[p_short, rf], cos_e[p_short, rf])
-    i_long = a0 * d[oT, rf] + a1 * d[oB, rf]
-    i_short = b0 * d[oA, rf] + b1 * d[oC, rf]
+    vl = ctx.vertex_light
+    i_long = a0 * vl[vT] + a1 * vl[vB]
+    i_short = b0 * vl[vA] + b1 * vl[vC]
+    if not gbuf.all_front:
+        sign = gbuf.face_sign[rf]
+        i_long *= sign
+        i_short *= sign
     # cos of the span angle: N_long . N_short from the corner-normal dot products
     # above the middle corner A = T (N_T . N_A = 1); below it C = B (N_B . N_C = 1)
     g_ta = np.where(upper, 1.0, g[3 - oT - oM, rf])
@@ -428,13 +452,12 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     slerps used it).
     """
     n_pix = gbuf.face.size
-    d = _face_corner_light(gbuf, ctx)
     values = np.empty(n_pix)
     hard_parts = []
     # bounded memory: the per-run and per-pixel temporaries live for one chunk of pixels
     for lo in range(0, n_pix, PIXEL_CHUNK):
         hi = min(lo + PIXEL_CHUNK, n_pix)
-        values[lo:hi], hard = _slerp_chunk(gbuf, ctx, d, lo, hi)
+        values[lo:hi], hard = _slerp_chunk(gbuf, ctx, lo, hi)
         hard_parts.append(hard + lo)
     hard = np.concatenate(hard_parts) if hard_parts else np.zeros(0, dtype=np.intp)
     fallback_count = 0
