@@ -17,7 +17,7 @@ seen from outside (or from +z for the sheets).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

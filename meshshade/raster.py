@@ -389,11 +389,10 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     weights = np.empty((3, pixel.size))
     ne.evaluate("a1 * qx + b1 * qy", local_dict=env, out=weights[1])
     ne.evaluate("a2 * qx + b2 * qy", local_dict=env, out=weights[2])
-    w1, w2 = weights[1], weights[2]
-    ne.evaluate("1.0 - w1 - w2", out=weights[0])
-    w0 = weights[0]
+    w = {"w0": weights[0], "w1": weights[1], "w2": weights[2]}
+    ne.evaluate("1.0 - w1 - w2", local_dict=w, out=weights[0])
     # clamp and renormalise; only pixels with a negative weight need it
-    low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)"))
+    low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)", local_dict=w))
     if low.size:
         wl = np.maximum(weights[:, low], 0.0)
         weights[:, low] = wl / wl.sum(axis=0)
@@ -407,8 +406,3 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     return GBuffer(pixel=pixel, face=face, weights=weights, face_sign=face_sign,
                    xy=xy, inv_w=inv_w, view_depth=view_depth, faces=faces, perspective=perspective,
                    size=(width, height), rows=rows, cols=cols, stats=stats, culled=bool(cull_back))
-
-
-def _face_area2(xy, faces):
-    x, y = xy[:, 0][faces], xy[:, 1][faces]
-    return (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (x[:, 2] - x[:, 0]) * (y[:, 1] - y[:, 0])

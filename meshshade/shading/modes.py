@@ -62,6 +62,23 @@ def _finish(name, gbuf, values, normal=None, **diagnostics):
                       diagnostics=diagnostics)
 
 
+def _finish_fast(name, gbuf, ctx, values, hard, vector_path, fallback_key):
+    """Complete a scalar fast pass: the ``hard`` pixels (where the scalar form loses
+    digits) take the explicit vector path, whose fallbacks are counted; the per-pixel
+    normals are computed by the vector path only when asked for."""
+    fallbacks = 0
+    if hard.size:
+        n_hard, used = vector_path(gbuf, ctx, hard)
+        values[hard] = n_hard @ ctx.light
+        fallbacks = int(used.sum())
+    np.maximum(values, 0.0, out=values)
+    normal = None
+    if ctx.want_normals:
+        normal, used = vector_path(gbuf, ctx)
+        fallbacks = int(used.sum())
+    return _finish(name, gbuf, values, normal, **{fallback_key: fallbacks})
+
+
 def _pixel_sign(gbuf) -> np.ndarray | float:
     return 1.0 if gbuf.all_front else gbuf.face_sign[gbuf.face]
 
@@ -218,17 +235,7 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     hard = np.flatnonzero(s2 < _PHONG_GRAM_MIN_S2)
     env["s2"] = s2
     values = ne.evaluate("(w0*d0 + w1*d1 + w2*d2) / sqrt(where(s2 > m, s2, m))", local_dict=env)
-    short_count = 0
-    if hard.size:
-        n_hard, short = _phong_vector(gbuf, ctx, hard)
-        values[hard] = n_hard @ ctx.light
-        short_count = int(short.sum())
-    np.maximum(values, 0.0, out=values)
-    normal = None
-    if ctx.want_normals:
-        normal, short = _phong_vector(gbuf, ctx)
-        short_count = int(short.sum())
-    return _finish("phong", gbuf, values, normal, short_normal_fallback=short_count)
+    return _finish_fast("phong", gbuf, ctx, values, hard, _phong_vector, "short_normal_fallback")
 
 
 # ------------------------------------------------------------------ slerp
@@ -460,14 +467,4 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
         values[lo:hi], hard = _slerp_chunk(gbuf, ctx, lo, hi)
         hard_parts.append(hard + lo)
     hard = np.concatenate(hard_parts) if hard_parts else np.zeros(0, dtype=np.intp)
-    fallback_count = 0
-    if hard.size:
-        n_hard, anti = slerp_normals(gbuf, ctx, hard)
-        values[hard] = n_hard @ ctx.light
-        fallback_count = int(anti.sum())
-    np.maximum(values, 0.0, out=values)
-    normal = None
-    if ctx.want_normals:
-        normal, anti = slerp_normals(gbuf, ctx)
-        fallback_count = int(anti.sum())
-    return _finish("slerp", gbuf, values, normal, antiparallel_fallback=fallback_count)
+    return _finish_fast("slerp", gbuf, ctx, values, hard, slerp_normals, "antiparallel_fallback")
