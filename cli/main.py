@@ -157,6 +157,60 @@ def render(shape, facets, ico, modes, normals, size, light, projection, eye, tar
         click.echo(json.dumps(doc, indent=2, allow_nan=False))
 
 
+def _int_list(name: str, text: str) -> tuple[int, ...]:
+    try:
+        vals = tuple(int(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated integers like 4,8,16, got {text!r}",
+                                 param_hint=name) from None
+    if not vals:
+        raise click.BadParameter(f"expected at least one integer, got {text!r}", param_hint=name)
+    return vals
+
+
+@main.command()
+@click.argument("shape", metavar="SHAPE", type=click.Choice(SHAPES))
+@click.option("--facets", default="4,8,16,32,64,128", show_default=True, help="Comma-separated facet counts.")
+@click.option("--modes", default="all", show_default=True, help="Comma-separated shading modes, or 'all'.")
+@click.option("--normals", default="analytic", show_default=True,
+              help=f"Comma-separated vertex-normal kinds: {', '.join(NORMALS)}.")
+@click.option("--size", "sizes", multiple=True, default=("512",), show_default=True,
+              help="Image size W or WxH; repeat for several.")
+@click.option("--light", "lights", type=VEC3, multiple=True, help="Direction toward a light; repeat for several.")
+@click.option("--lights", "n_lights", type=int, default=None,
+              help="K light directions spread evenly over the hemisphere facing the camera.")
+@click.option("--repeats", type=int, default=5, show_default=True, help="Timed frames per job (median).")
+@click.option("--jobs", "n_jobs", type=int, default=None, help="Worker processes (default: the number of cores). "
+              "--jobs 1 gives timing-grade figures.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output directory.")
+def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_jobs, out_dir):
+    """Sweep SHAPE over facet counts, normals, lights and sizes; results go to OUT/results.sqlite."""
+    from meshshade.pipeline import DEFAULT_LIGHT
+    from meshshade.sweep import SweepSpec, hemisphere_lights
+    from meshshade.sweep import sweep as run_sweep
+
+    try:
+        if n_jobs is not None and n_jobs < 1:
+            raise ValueError(f"--jobs must be at least 1, got {n_jobs}")
+        light_list = tuple(lights) + (hemisphere_lights(n_lights) if n_lights else ())
+        spec = SweepSpec(shape=shape, facets=_int_list("--facets", facets), modes=modes,
+                         normals=tuple(n.strip() for n in normals.split(",") if n.strip()),
+                         lights=light_list or (DEFAULT_LIGHT,), sizes=tuple(_size(s) for s in sizes),
+                         repeats=repeats)
+        from meshshade.output import ensure_writable_dir
+
+        ensure_writable_dir(out_dir)
+        rows = run_sweep(spec, out_dir, jobs=n_jobs)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    except OSError as exc:
+        raise click.UsageError(f"cannot write output to {exc.filename or out_dir}: {exc.strerror or exc}") from None
+    workers = max((r.workers for r in rows), default=1)
+    _log(f"{len(rows)} result rows in {out_dir}/results.sqlite and results.csv"
+         + ("" if workers == 1 else f"; timings taken with {workers} workers at once (use --jobs 1 for "
+                                    "timing-grade figures)"))
+
+
 def _fmt(v, spec):
     if v is None:
         return "-"

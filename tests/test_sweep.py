@@ -1,0 +1,124 @@
+"""Sweeps: SQLite rows survive SIGKILL and resume, runs are deterministic, and the
+fitted convergence slopes fall in the bands NUMERICS.md measured in 3D."""
+
+import csv
+import math
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from meshshade.sweep import DIE_AFTER_ENV, SweepSpec, hemisphere_lights, jobs_of, read_results, sweep
+
+FACETS = "4,6,8,10,12,14,16,18,20,22,24,26"
+N_JOBS = len(FACETS.split(","))
+
+
+def _cmd(out, jobs="1"):
+    return [sys.executable, "-m", "meshshade", "sweep", "sphere", "--facets", FACETS, "--modes", "flat,phong",
+            "--size", "64x48", "--repeats", "15", "--jobs", jobs, "--out", str(out)]
+
+
+def _count(db):
+    if not db.exists():
+        return 0
+    try:
+        con = sqlite3.connect(db, timeout=5)
+        try:
+            return con.execute("SELECT count(*) FROM jobs").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.OperationalError:
+        return 0
+
+
+def _snapshot(db):
+    con = sqlite3.connect(db)
+    try:
+        return {(k, m): (p, s, t) for k, m, p, s, t in con.execute(
+            "SELECT r.key, r.mode, r.psnr_surface, r.ssim, j.finished_at FROM results r JOIN jobs j ON j.key = r.key")}
+    finally:
+        con.close()
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_sigkill_mid_sweep_then_resume_loses_nothing(tmp_path, jobs):
+    db = tmp_path / "results.sqlite"
+    proc = subprocess.Popen(_cmd(tmp_path, jobs), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while _count(db) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)                                   # poll for committed rows
+    assert proc.poll() is None, "the sweep finished before it could be killed; make its jobs slower"
+    os.killpg(proc.pid, signal.SIGKILL)                    # parent and workers, no cleanup
+    proc.wait()
+    committed = _snapshot(db)
+    assert 2 * 2 <= len(committed) < 2 * N_JOBS
+    subprocess.run(_cmd(tmp_path, jobs), check=True, capture_output=True, timeout=300)
+    con = sqlite3.connect(db)
+    keys = [k for (k,) in con.execute("SELECT key FROM jobs")]
+    per_job = con.execute("SELECT key, count(*) FROM results GROUP BY key").fetchall()
+    con.close()
+    assert len(keys) == len(set(keys)) == N_JOBS              # every job exactly once
+    assert all(n == 2 for _, n in per_job)
+    after = _snapshot(db)
+    for k, v in committed.items():      # nothing committed was lost, changed, or run again
+        assert after[k] == v
+
+
+def test_worker_crash_injection_then_resume(tmp_path):
+    env = dict(os.environ, **{DIE_AFTER_ENV: "3"})
+    proc = subprocess.run(_cmd(tmp_path), env=env, capture_output=True, timeout=300)
+    assert proc.returncode != 0
+    assert _count(tmp_path / "results.sqlite") == 3
+    subprocess.run(_cmd(tmp_path), check=True, capture_output=True, timeout=300)
+    assert _count(tmp_path / "results.sqlite") == N_JOBS
+
+
+def test_sweep_is_deterministic_and_csv_matches(tmp_path):
+    spec = SweepSpec(shape="cylinder", facets=(6, 12), modes=("gouraud", "slerp"), sizes=((40, 30),),
+                     lights=hemisphere_lights(2), repeats=1)
+    a = sweep(spec, tmp_path / "a", jobs=1, progress=False)
+    b = sweep(spec, tmp_path / "b", jobs=2, progress=False)
+    assert len(a) == len(jobs_of(spec)) * 2 == 8
+    strip = lambda r: (r.key, r.mode, r.psnr, r.psnr_surface, r.ssim, r.ssim_surface, r.max_abs_error)  # noqa: E731
+    assert [strip(r) for r in a] == [strip(r) for r in b]
+    assert {r.workers for r in a} == {1} and {r.workers for r in b} == {2}
+    with open(tmp_path / "a" / "results.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == len(a)
+    assert [float(t["psnr_surface"]) for t in table] == [r.psnr_surface for r in a]
+    # standalone time is the shared raster plus the mode's own pass
+    for r in a:
+        assert r.standalone_ms == pytest.approx(r.rasterize_ms + r.shade_ms)
+
+
+def test_hemisphere_lights_face_the_camera():
+    ls = np.array(hemisphere_lights(7))
+    assert ls.shape == (7, 3) and np.all(ls[:, 2] > 0)
+    np.testing.assert_allclose(np.linalg.norm(ls, axis=1), 1.0)
+
+
+# PSNR gain per doubling of the facet count, on the shared mask, in 3D (NUMERICS.md)
+BANDS = {"flat": (6.0, 1.5), "gouraud": (9.5, 2.0), "phong": (11.0, 2.0), "slerp": (11.0, 2.0)}
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cylinder"])
+def test_convergence_slopes_fall_in_the_measured_bands(shape, tmp_path):
+    """Averaged over six lights, because one light is arbitrary: on the cylinder the
+    shadow boundary is a single line, and whether it falls on a vertex or inside a facet
+    swings Gouraud's PSNR by many dB from one facet count to the next."""
+    facets = (16, 32, 64, 128)
+    spec = SweepSpec(shape=shape, facets=facets, modes=tuple(BANDS), sizes=((256, 256),),
+                     lights=hemisphere_lights(6), repeats=1)
+    rows = sweep(spec, tmp_path, jobs=2, progress=False)
+    for mode, (centre, tol) in BANDS.items():
+        mse = [np.mean([10 ** (-r.psnr_surface / 10) for r in rows if r.mode == mode and r.facets == f])
+               for f in facets]
+        slope = np.polyfit(np.log2(facets), -10 * np.log10(mse), 1)[0]
+        assert abs(slope - centre) <= tol, (shape, mode, slope)
