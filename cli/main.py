@@ -182,8 +182,10 @@ def _int_list(name: str, text: str) -> tuple[int, ...]:
 @click.option("--repeats", type=int, default=5, show_default=True, help="Timed frames per job (median).")
 @click.option("--jobs", "n_jobs", type=int, default=None, help="Worker processes (default: the number of cores). "
               "--jobs 1 gives timing-grade figures.")
+@click.option("--targets", default="30,40,50", show_default=True,
+              help="Surface-PSNR targets (dB) for the report's 'cheapest way to reach' answers.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output directory.")
-def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_jobs, out_dir):
+def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets, out_dir):
     """Sweep SHAPE over facet counts, normals, lights and sizes; results go to OUT/results.sqlite."""
     from meshshade.pipeline import DEFAULT_LIGHT
     from meshshade.sweep import SweepSpec, hemisphere_lights
@@ -200,15 +202,43 @@ def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_job
         from meshshade.output import ensure_writable_dir
 
         ensure_writable_dir(out_dir)
+        target_list = _float_list("--targets", targets)
         rows = run_sweep(spec, out_dir, jobs=n_jobs)
+        from meshshade.report import write_report
+
+        page = write_report(out_dir, targets=target_list)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     except OSError as exc:
         raise click.UsageError(f"cannot write output to {exc.filename or out_dir}: {exc.strerror or exc}") from None
     workers = max((r.workers for r in rows), default=1)
+    _log(f"report: {page}")
     _log(f"{len(rows)} result rows in {out_dir}/results.sqlite and results.csv"
          + ("" if workers == 1 else f"; timings taken with {workers} workers at once (use --jobs 1 for "
                                     "timing-grade figures)"))
+
+
+def _float_list(name: str, text: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated numbers like 30,40,50, got {text!r}",
+                                 param_hint=name) from None
+    return vals
+
+
+@main.command()
+@click.argument("out_dir", metavar="DIR", type=click.Path(file_okay=False))
+@click.option("--targets", default="30,40,50", show_default=True, help="Surface-PSNR targets (dB).")
+def report(out_dir, targets):
+    """Write DIR/report.html (self-contained) and DIR/figures/ from DIR/results.sqlite."""
+    from meshshade.report import write_report
+
+    try:
+        page = write_report(out_dir, targets=_float_list("--targets", targets))
+    except (ValueError, FileNotFoundError) as exc:
+        raise click.UsageError(str(exc)) from None
+    _log(f"report: {page}")
 
 
 def _fmt(v, spec):

@@ -1,0 +1,348 @@
+"""The sweep report: ``DIR/report.html``, self-contained, plus ``DIR/figures/``.
+
+It answers, for one shape: how does each mode's error fall as the facet count
+rises, how fast (the fitted order), and what does each level of accuracy cost
+in milliseconds? Every image is embedded as a data URI, so the page needs no
+network. Plots are matplotlib (object API, no pyplot state), each also saved
+as PNG and SVG under ``DIR/figures/``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+import platform
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["pareto_front", "cheapest_to_reach", "fit_slopes", "write_report", "THEORY"]
+
+#: Expected PSNR gain per doubling of the facet count (NUMERICS.md): 2D theory, and the
+#: independent 3D measurement on the UV sphere.
+THEORY = {"flat": (6.0, 6.0), "gouraud": (12.0, 9.4), "gouraud-signed": (12.0, None), "phong": (12.0, 10.9),
+          "slerp": (12.0, 10.9)}
+
+
+@dataclass(frozen=True)
+class Point:
+    """One measured (mode, facets) combination: its accuracy and its standalone cost."""
+
+    mode: str
+    facets: int
+    psnr: float
+    ms: float
+
+
+def pareto_front(points: list[Point]) -> list[Point]:
+    """The points no other point beats on both time and PSNR (faster *and* at least as
+    accurate, or as fast and more accurate), sorted by time."""
+    front = []
+    for p in sorted(points, key=lambda q: (q.ms, -q.psnr)):
+        if not front or p.psnr > front[-1].psnr:
+            front.append(p)
+    return front
+
+
+def cheapest_to_reach(points: list[Point], target: float) -> dict:
+    """The cheapest measured combination reaching ``target`` dB, overall and per mode.
+
+    Only measured combinations count; nothing is interpolated.
+
+    Returns
+    -------
+    dict with ``best`` (Point or None) and ``per_mode`` (mode -> Point or None).
+    """
+    ok = [p for p in points if p.psnr >= target]
+    per_mode = {}
+    for m in dict.fromkeys(p.mode for p in points):
+        cands = [p for p in ok if p.mode == m]
+        per_mode[m] = min(cands, key=lambda p: (p.ms, p.facets)) if cands else None
+    best = min(ok, key=lambda p: (p.ms, p.facets)) if ok else None
+    return {"best": best, "per_mode": per_mode}
+
+
+def fit_slopes(facets, psnr) -> dict:
+    """Least-squares slope of PSNR against log2(facets): dB per doubling, and the
+    implied power of the facet size h (6.02 dB per order)."""
+    f = np.asarray(facets, dtype=float)
+    p = np.asarray(psnr, dtype=float)
+    ok = np.isfinite(p)
+    if ok.sum() < 2:
+        return {"db_per_doubling": None, "order": None, "range": None}
+    slope = float(np.polyfit(np.log2(f[ok]), p[ok], 1)[0])
+    return {"db_per_doubling": slope, "order": slope / (20 * math.log10(2)),
+            "range": [int(f[ok].min()), int(f[ok].max())]}
+
+
+def _mean_psnr(values) -> float:
+    """PSNR of the mean MSE (averaging over lights in the error domain, not in dB)."""
+    v = [x for x in values if x is not None]
+    if not v:
+        return math.nan
+    mse = np.mean([10 ** (-x / 10) if math.isfinite(x) else 0.0 for x in v])
+    return math.inf if mse == 0 else -10 * math.log10(mse)
+
+
+def _figure(width=6.4, height=4.0):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, figdir: Path, name: str) -> str:
+    """Save PNG and SVG under figures/ and return the PNG as a data URI."""
+    from .output import _atomic
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    png = buf.getvalue()
+    for ext, data in (("png", png), ("svg", None)):
+        with _atomic(figdir / f"{name}.{ext}") as tmp:
+            if data is None:
+                fig.savefig(tmp, format="svg", bbox_inches="tight")
+            else:
+                tmp.write_bytes(data)
+    return "data:image/png;base64," + base64.b64encode(png).decode()
+
+
+def _group(rows, key):
+    out: dict = {}
+    for r in rows:
+        out.setdefault(key(r), []).append(r)
+    return out
+
+
+def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Path:
+    """Write ``out_dir/report.html`` and ``out_dir/figures/*`` from ``out_dir/results.sqlite``.
+
+    Parameters
+    ----------
+    out_dir : a sweep directory.
+    targets : surface-PSNR targets (dB) for "the cheapest way to reach a target".
+    contact_facets : up to three facet counts for the contact sheet (default: low, middle, high).
+    """
+    from . import __version__
+    from .output import _atomic, _versions
+    from .sweep import read_results
+
+    out = Path(out_dir)
+    db = out / "results.sqlite"
+    if not db.exists():
+        raise FileNotFoundError(f"no sweep results in {out}: expected {db} (run `meshshade sweep` first)")
+    rows = read_results(db)
+    if not rows:
+        raise ValueError(f"{db} holds no results yet")
+    figdir = out / "figures"
+    figdir.mkdir(exist_ok=True)
+    con_meta = _sweep_meta(db)
+    shape = rows[0].shape
+    modes = list(dict.fromkeys(r.mode for r in rows))
+    facets = sorted({r.facets for r in rows})
+    size0 = (rows[0].width, rows[0].height)
+    normals0 = rows[0].normals
+    base = [r for r in rows if (r.width, r.height) == size0 and r.normals == normals0]
+    n_lights = len({r.light_index for r in base})
+    # per (mode, facets): scores averaged over lights (in MSE), median time
+    agg = {}
+    for (m, f), rs in _group(base, lambda r: (r.mode, r.facets)).items():
+        agg[m, f] = {"psnr_surface": _mean_psnr([r.psnr_surface for r in rs]),
+                     "psnr": _mean_psnr([r.psnr for r in rs]),
+                     "ssim_surface": float(np.mean([r.ssim_surface for r in rs if r.ssim_surface is not None]))
+                     if any(r.ssim_surface is not None for r in rs) else math.nan,
+                     "ssim": float(np.mean([r.ssim for r in rs])),
+                     "standalone_ms": float(np.median([r.standalone_ms for r in rs])),
+                     "shade_ms": float(np.median([r.shade_ms for r in rs])),
+                     "rasterize_ms": float(np.median([r.rasterize_ms for r in rs])),
+                     "triangles": rs[0].triangles}
+    sections = []
+    # 1. PSNR and SSIM against facets
+    fig = _figure(11, 4)
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    for m in modes:
+        fs = [f for f in facets if (m, f) in agg]
+        line, = ax1.plot(fs, [agg[m, f]["psnr_surface"] for f in fs], "o-", label=f"{m} (surface)")
+        ax1.plot(fs, [agg[m, f]["psnr"] for f in fs], "--", color=line.get_color(), alpha=0.7,
+                 label=f"{m} (full frame)")
+        ax2.plot(fs, [agg[m, f]["ssim_surface"] for f in fs], "o-", color=line.get_color(), label=m)
+        ax2.plot(fs, [agg[m, f]["ssim"] for f in fs], "--", color=line.get_color(), alpha=0.7)
+    for ax, lab in ((ax1, "PSNR (dB)"), (ax2, "SSIM")):
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("facets")
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    ax1.legend(fontsize=7, ncol=2)
+    ax1.set_title(f"{shape}: error against tessellation (solid: surface mask, dashed: full frame)", fontsize=9)
+    uri = _save(fig, figdir, "psnr_ssim_vs_facets")
+    sections.append(("Error against facet count", f'<img alt="PSNR and SSIM against facets" src="{uri}">',
+                     "Solid lines score the pixels both the mesh and the true surface cover; dashed lines "
+                     "score the full frame, where the silhouette (the polygon's outline is not the curve's) "
+                     "caps every mode near +6 dB per doubling." + (f" Scores are averaged over {n_lights} "
+                                                                    "lights (in MSE)." if n_lights > 1 else "")))
+    # 2. fitted convergence order
+    trs = []
+    for m in modes:
+        fs = [f for f in facets if (m, f) in agg]
+        # the orders are asymptotic: fit from 16 facets up when three or more counts are there
+        if len([f for f in fs if f >= 16]) >= 3:
+            fs = [f for f in fs if f >= 16]
+        fit = fit_slopes(fs, [agg[m, f]["psnr_surface"] for f in fs])
+        t2d, t3d = THEORY.get(m, (None, None))
+        fmt = lambda v, s="{:.2f}": "-" if v is None else s.format(v)  # noqa: E731
+        trs.append(f"<tr><td>{m}</td><td>{fmt(fit['db_per_doubling'])}</td><td>{fmt(fit['order'])}</td>"
+                   f"<td>{fit['range'][0] if fit['range'] else '-'}&ndash;{fit['range'][1] if fit['range'] else '-'}"
+                   f"</td><td>{fmt(t2d, '{:.1f}')}</td><td>{fmt(t3d, '{:.1f}')}</td></tr>")
+    sections.append(("Convergence order", "<table><tr><th>mode</th><th>dB per doubling</th><th>order in h</th>"
+                     "<th>fit range (facets)</th><th>2D theory</th><th>3D sphere, NUMERICS.md</th></tr>"
+                     + "".join(trs) + "</table>",
+                     "The slope of surface PSNR against log2(facets), fitted from 16 facets up when the sweep "
+                     "has three such counts, and the power of the facet size h it implies (6.02 dB per order). Gouraud converges more slowly where the shadow boundary "
+                     "falls inside facets, because clipping puts a kink there."))
+    # 3. accuracy against time, with the Pareto front
+    points = [Point(m, f, agg[m, f]["psnr_surface"], agg[m, f]["standalone_ms"]) for (m, f) in agg
+              if math.isfinite(agg[m, f]["psnr_surface"])]
+    front = pareto_front(points)
+    fig = _figure(7, 4.5)
+    ax = fig.add_subplot(1, 1, 1)
+    for m in modes:
+        pts = [p for p in points if p.mode == m]
+        ax.plot([p.ms for p in pts], [p.psnr for p in pts], "o", label=m)
+        for p in pts:
+            ax.annotate(str(p.facets), (p.ms, p.psnr), fontsize=6, xytext=(3, 2), textcoords="offset points")
+    ax.plot([p.ms for p in front], [p.psnr for p in front], "k-", lw=2, alpha=0.5, label="Pareto front")
+    ax.set_xscale("log")
+    ax.set_xlabel("standalone time: raster + shade (ms, log)")
+    ax.set_ylabel("surface PSNR (dB)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    uri = _save(fig, figdir, "accuracy_vs_time")
+    workers = max(r.workers for r in rows)
+    warn = ("" if workers == 1 else f" <b>These timings were taken with {workers} workers running at once and "
+            "disturb each other; run the sweep with --jobs 1 for timing-grade figures.</b>")
+    sections.append(("Accuracy against time", f'<img alt="PSNR against standalone time" src="{uri}">',
+                     "One marker per (mode, facets), labelled with the facet count; the line joins the "
+                     "combinations no other one beats on both time and accuracy (the Pareto front)." + warn))
+    # 4. the cheapest way to reach a target
+    items = []
+    for t in targets:
+        ans = cheapest_to_reach(points, t)
+        if ans["best"] is None:
+            items.append(f"<li>{t:g} dB: no measured combination reaches it.</li>")
+            continue
+        b = ans["best"]
+        others = [f"{m} needs {p.facets} facets, {p.ms:.1f} ms" if p else f"{m} does not reach it"
+                  for m, p in ans["per_mode"].items() if m != b.mode]
+        items.append(f"<li><b>{t:g} dB: {b.mode} at {b.facets} facets, {b.ms:.1f} ms</b> &mdash; "
+                     + "; ".join(others) + "</li>")
+    sections.append(("The cheapest way to reach a target", "<ul>" + "".join(items) + "</ul>",
+                     "Only measured combinations count; nothing is interpolated."))
+    # 5. error by region
+    reg_rows = []
+    for m in modes:
+        for f in facets:
+            rs = [r for r in base if r.mode == m and r.facets == f and r.region_rms]
+            if not rs:
+                continue
+            cells = []
+            for region in ("interior", "terminator", "silhouette"):
+                vals = [r.region_rms[region]["rms"] for r in rs if region in r.region_rms]
+                cells.append(f"{np.sqrt(np.mean(np.square(vals))):.2e}" if vals else "-")
+            reg_rows.append(f"<tr><td>{m}</td><td>{f}</td>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+    sections.append(("Error by region", "<table><tr><th>mode</th><th>facets</th><th>interior RMS</th>"
+                     "<th>terminator band RMS</th><th>silhouette band RMS</th></tr>" + "".join(reg_rows) + "</table>",
+                     "Interior: the surface mask away from the limb and the terminator. Terminator band: "
+                     "|N&middot;L| &lt; 0.1 on the true surface, where clipping makes Gouraud kink. Silhouette "
+                     "band: within 3 pixels of the shared mask's edge, where every mode's error is O(h)."))
+    # 6. contact sheet
+    sections.append(("Contact sheet", _contact_sheet(rows, modes, facets, contact_facets, figdir),
+                     "Each mode's image and its error image (one shared scale per facet count) at three "
+                     "facet counts, re-rendered from the sweep's parameters."))
+    # 7. all results, machine and software
+    head = ("<tr><th>size</th><th>normals</th><th>light</th><th>mode</th><th>facets</th><th>triangles</th>"
+            "<th>PSNR surf</th><th>PSNR</th><th>SSIM surf</th><th>SSIM</th><th>max err</th><th>raster ms</th>"
+            "<th>shade ms</th><th>standalone ms</th><th>workers</th></tr>")
+    f2 = lambda v: "-" if v is None else ("inf" if v == math.inf else f"{v:.3f}")  # noqa: E731
+    body = "".join(f"<tr><td>{r.width}x{r.height}</td><td>{r.normals}</td><td>{r.light_index}</td><td>{r.mode}</td>"
+                   f"<td>{r.facets}</td><td>{r.triangles}</td><td>{f2(r.psnr_surface)}</td><td>{f2(r.psnr)}</td>"
+                   f"<td>{f2(r.ssim_surface)}</td><td>{f2(r.ssim)}</td><td>{f2(r.max_abs_error)}</td>"
+                   f"<td>{r.rasterize_ms:.2f}</td><td>{r.shade_ms:.2f}</td><td>{r.standalone_ms:.2f}</td>"
+                   f"<td>{r.workers}</td></tr>" for r in rows)
+    machine = {"python": platform.python_version(), "platform": platform.platform(),
+               "processor": platform.processor() or platform.machine(), "meshshade": __version__,
+               "libraries": _versions(), "sweep": con_meta}
+    sections.append(("All results", f"<table>{head}{body}</table><h3>Machine and software</h3><pre>"
+                     f"{html.escape(json.dumps(machine, indent=2))}</pre>", ""))
+    page = _page(f"meshshade sweep: {shape}", sections)
+    path = out / "report.html"
+    with _atomic(path) as tmp:
+        tmp.write_text(page)
+    return path
+
+
+def _sweep_meta(db) -> dict:
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        n_jobs, workers, repeats = con.execute("SELECT count(*), max(workers), max(repeats) FROM jobs").fetchone()
+        lights = [json.loads(x) for (x,) in con.execute("SELECT DISTINCT light FROM jobs ORDER BY light_index")]
+        return {"jobs": n_jobs, "max_workers": workers, "repeats": repeats, "lights": lights}
+    finally:
+        con.close()
+
+
+def _contact_sheet(rows, modes, facets, contact_facets, figdir) -> str:
+    from matplotlib.colors import PowerNorm
+
+    from .output import srgb_encode
+    from .pipeline import RenderRequest, render
+
+    chosen = list(contact_facets or [facets[0], facets[len(facets) // 2], facets[-1]])
+    chosen = list(dict.fromkeys(chosen))[:3]
+    r0 = rows[0]
+    light = r0.light
+    fig = _figure(1.9 * (len(modes) + 1), 1.9 * 2 * len(chosen))
+    n_cols = len(modes) + 1
+    for i, f in enumerate(chosen):
+        res = render(RenderRequest(shape=r0.shape, facets=f, size=(min(r0.width, 192), min(r0.height, 192)),
+                                   modes=tuple(modes), normals=r0.normals, light=light))
+        errs = {m: np.abs(res.modes[m].image - res.reference.image) for m in modes}
+        vmax = max(float(e[res.surface_mask].max()) if res.surface_mask.any() else 0 for e in errs.values()) or 1e-12
+        for j, m in enumerate(modes + ["reference"]):
+            ax = fig.add_subplot(2 * len(chosen), n_cols, 2 * i * n_cols + j + 1)
+            img = res.reference.image if m == "reference" else res.modes[m].image
+            ax.imshow(srgb_encode(img), cmap="gray", vmin=0, vmax=255)
+            ax.set_axis_off()
+            ax.set_title(f"{m}, {f} facets", fontsize=6)
+            if m == "reference":
+                continue
+            ax = fig.add_subplot(2 * len(chosen), n_cols, (2 * i + 1) * n_cols + j + 1)
+            ax.set_facecolor("0.25")
+            ax.imshow(np.ma.masked_where(~res.surface_mask, errs[m]), cmap="inferno",
+                      norm=PowerNorm(0.5, vmin=0, vmax=vmax))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"|error| max {vmax:.2g}", fontsize=6)
+    uri = _save(fig, figdir, "contact_sheet")
+    return f'<img alt="contact sheet" src="{uri}">'
+
+
+def _page(title: str, sections) -> str:
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+             "<style>body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
+             "img{max-width:100%}table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;"
+             "padding:2px 6px;text-align:right}th{background:#eee}p.cap{color:#555}</style></head><body>",
+             f"<h1>{html.escape(title)}</h1>"]
+    for head, content, caption in sections:
+        parts.append(f"<h2>{html.escape(head)}</h2>{content}")
+        if caption:
+            parts.append(f"<p class='cap'>{caption}</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
