@@ -188,8 +188,8 @@ def _int_list(name: str, text: str) -> tuple[int, ...]:
 def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets, out_dir):
     """Sweep SHAPE over facet counts, normals, lights and sizes; results go to OUT/results.sqlite."""
     from meshshade.pipeline import DEFAULT_LIGHT
-    from meshshade.sweep import SweepSpec, hemisphere_lights
-    from meshshade.sweep import sweep as run_sweep
+    from meshshade.sweeps import SweepSpec, hemisphere_lights
+    from meshshade.sweeps import sweep as run_sweep
 
     try:
         if n_jobs is not None and n_jobs < 1:

@@ -6,7 +6,9 @@ Library entry points (mirroring the ``meshshade`` command):
 * ``plan(request)`` - the stages a render will run, and why;
 * ``render(request)`` - images, G-buffer, reference, scores and timings;
 * ``compare(request)`` - scores and timings only;
-* ``write_outputs(result, out_dir)`` - the files of ``meshshade render``.
+* ``write_outputs(result, out_dir)`` - the files of ``meshshade render``;
+* ``sweep(SweepSpec(...), out_dir)`` - a resumable sweep, returning ``ResultRow`` s;
+* ``write_report(out_dir)`` - the sweep's self-contained HTML report.
 
 Heavy modules import lazily so that ``meshshade --help`` stays fast.
 """
@@ -18,6 +20,7 @@ _LAZY = {
     "RenderResult": "pipeline", "Comparison": "pipeline", "Stage": "pipeline", "shade_mesh": "pipeline",
     "write_outputs": "output", "metrics_document": "output",
     "Camera": "camera", "GBuffer": "raster", "rasterize": "raster",
+    "sweep": "sweeps", "SweepSpec": "sweeps", "ResultRow": "sweeps", "write_report": "report",
 }
 
 __all__ = ["__version__", *_LAZY]

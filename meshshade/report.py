@@ -131,7 +131,7 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
     """
     from . import __version__
     from .output import _atomic, _versions
-    from .sweep import read_results
+    from .sweeps import read_results
 
     out = Path(out_dir)
     db = out / "results.sqlite"

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from meshshade.sweep import DIE_AFTER_ENV, SweepSpec, hemisphere_lights, jobs_of, sweep
+from meshshade.sweeps import DIE_AFTER_ENV, SweepSpec, hemisphere_lights, jobs_of, sweep
 
 FACETS = "4,6,8,10,12,14,16,18,20,22,24,26"
 N_JOBS = len(FACETS.split(","))
