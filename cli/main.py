@@ -17,7 +17,7 @@ from meshshade import __version__
 from meshshade.shading import MODES
 
 SHAPES = ("sphere", "cylinder", "sine", "sine2")
-NORMALS = ("analytic", "uniform", "area", "angle", "max")
+NORMALS = ("analytic", "file", "uniform", "area", "angle", "max")
 
 
 def _floats(name: str, text: str, n: int) -> tuple[float, ...]:
@@ -95,15 +95,37 @@ def main():
     """
 
 
+def _source(text: str):
+    """A procedural shape name, or an existing mesh file."""
+    if text in SHAPES:
+        return text, None
+    from pathlib import Path
+
+    p = Path(text)
+    if p.suffix or p.exists():
+        if not p.exists():
+            raise click.BadParameter(f"{text!r}: no such file; expected one of {', '.join(SHAPES)} or a mesh file",
+                                     param_hint="SHAPE|PATH")
+        return "mesh", str(p)
+    raise click.BadParameter(f"{text!r} is not one of {', '.join(SHAPES)} nor a mesh file",
+                             param_hint="SHAPE|PATH")
+
+
 @main.command()
-@click.argument("shape", metavar="SHAPE", type=click.Choice(SHAPES))
+@click.argument("shape", metavar="SHAPE|PATH")
 @click.option("--facets", type=int, default=None, help="Tessellation density (sphere: segments around; "
               "cylinder: facets around the circumference; sine: facets per period). Default per shape.")
 @click.option("--ico", is_flag=True, help="Icosphere instead of UV sphere; --facets is the subdivision level.")
 @click.option("--modes", default="all", show_default=True,
               help=f"Comma-separated shading modes, or 'all': {', '.join(MODES)}.")
-@click.option("--normals", type=click.Choice(NORMALS), default="analytic", show_default=True,
-              help="Vertex normals: exact, or estimated with uniform, area, angle or Max weights.")
+@click.option("--normals", type=click.Choice(NORMALS), default=None,
+              help="Vertex normals: analytic (shapes' default), file (a mesh's own; its default when it has "
+                   "them), or estimated with uniform, area, angle (meshes' default otherwise) or Max weights.")
+@click.option("--crease", type=float, default=None, metavar="DEG",
+              help="Split vertices where faces meet at more than DEG degrees (estimated normals).")
+@click.option("--reference", "reference", type=click.Path(dir_okay=False), default=None,
+              help="A finer mesh of the same object, the reference for a mesh file "
+                   "(default: a Loop-subdivided copy of the input).")
 @click.option("--size", default="512", show_default=True, help="Image size W or WxH, pixels.")
 @click.option("--light", type=VEC3, default=None, help="Direction toward the light. Default -1,1,1 (normalised).")
 @click.option("--camera", "projection", type=click.Choice(["orthographic", "perspective"]),
@@ -121,38 +143,43 @@ def main():
 @click.option("--max-memory", default=None, metavar="SIZE",
               help="Refuse renders estimated to need more than SIZE (e.g. 2G); default MemAvailable.")
 @click.option("--explain", is_flag=True, help="Print the stages that would run, and why; render nothing.")
-def render(shape, facets, ico, modes, normals, size, light, projection, eye, target, up, height, fov_deg,
-           no_scores, buffers, out_dir, as_json, max_memory, explain):
-    """Render SHAPE in the chosen modes and score each against the true surface."""
+def render(shape, facets, ico, modes, normals, crease, reference, size, light, projection, eye, target, up, height,
+           fov_deg, no_scores, buffers, out_dir, as_json, max_memory, explain):
+    """Render SHAPE (sphere, cylinder, sine, sine2) or a mesh file at PATH in the chosen modes, and
+    score each against the true surface (or, for a file, a finer reference)."""
     import json
 
     from meshshade.budget import parse_bytes
     from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest, plan
 
+    shape, mesh_path = _source(shape)
+    default_out = f"out/{shape if mesh_path is None else __import__('pathlib').Path(mesh_path).stem}"
+    out_dir = out_dir or default_out
     try:
         limit = parse_bytes(max_memory) if max_memory is not None else None
-        req = RenderRequest(shape=shape, facets=facets, sphere_kind="ico" if ico else "uv", modes=modes,
+        req = RenderRequest(shape=shape if mesh_path is None else "sphere", mesh=mesh_path, reference=reference,
+                            crease=crease, facets=facets, sphere_kind="ico" if ico else "uv", modes=modes,
                             normals=normals, size=_size(size), light=light or DEFAULT_LIGHT,
                             projection=projection, eye=eye, target=target, up=up, height=height,
                             fov_deg=fov_deg, scores=not no_scores, buffers=buffers, max_memory=limit)
         if explain:
             for st in plan(req):
                 click.echo(f"{st.name:<22} {st.reason}")
-            click.echo(f"{'write':<22} images, error images and metrics.json into {out_dir or f'out/{shape}'}")
+            click.echo(f"{'write':<22} images, error images and metrics.json into {out_dir}")
             return
         from meshshade.output import ensure_writable_dir, write_outputs
         from meshshade.pipeline import render as run
 
-        ensure_writable_dir(out_dir or f"out/{shape}")      # fail before rendering, not after
+        ensure_writable_dir(out_dir)                        # fail before rendering, not after
         result = run(req)
-        doc = write_outputs(result, out_dir or f"out/{shape}")
+        doc = write_outputs(result, out_dir)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     except OSError as exc:           # the output directory cannot be created or written
-        target = exc.filename or out_dir or f"out/{shape}"
+        target = exc.filename or out_dir
         raise click.UsageError(f"cannot write output to {target}: {exc.strerror or exc}; "
                                "expected a writable directory (--out)") from None
-    _log(_summary(doc, out_dir or f"out/{shape}"))
+    _log(_summary(doc, out_dir))
     if as_json:
         click.echo(json.dumps(doc, indent=2, allow_nan=False))
 
@@ -251,7 +278,8 @@ def _fmt(v, spec):
 
 def _summary(doc: dict, out_dir: str) -> str:
     sc = doc["scene"]
-    lines = [f"{sc['shape']} {sc['facets']} facets, {sc['triangles']} triangles, {sc['size'][0]}x{sc['size'][1]}, "
+    what = f"{sc['params'].get('name')} (mesh)" if sc["shape"] == "mesh" else f"{sc['shape']} {sc['facets']} facets"
+    lines = [f"{what}, {sc['triangles']} triangles, {sc['size'][0]}x{sc['size'][1]}, "
              f"normals {sc['normals']}, {sc['camera']['projection']}",
              f"{'mode':<15}{'PSNR':>8}{'PSNR surf':>11}{'SSIM':>8}{'SSIM surf':>11}{'max err':>9}"
              f"{'normal err mean/max deg':>25}{'shade ms':>10}"]

@@ -23,7 +23,7 @@ import numpy as np
 
 from .kernels import normalize
 
-__all__ = ["WEIGHTINGS", "estimate_vertex_normals", "face_normals", "weld", "is_closed"]
+__all__ = ["WEIGHTINGS", "corner_weights", "estimate_vertex_normals", "face_normals", "weld", "is_closed"]
 
 WEIGHTINGS = ("uniform", "area", "angle", "max")
 
@@ -77,6 +77,40 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return unit
 
 
+def corner_weights(vertices: np.ndarray, faces: np.ndarray, weighting: str) -> np.ndarray:
+    """The weighted normal each face contributes to each of its corners.
+
+    Returns
+    -------
+    (F, 3, 3) float64: ``[f, k]`` is face f's contribution at its corner k (zero for
+    degenerate faces).
+    """
+    if weighting not in WEIGHTINGS:
+        raise ValueError(f"unknown normal weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}")
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.intp)
+    tri = v[f]
+    fn = face_normals(v, f)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    out = np.zeros((len(f), 3, 3))
+    for k in range(3):
+        e1 = tri[:, (k + 1) % 3] - tri[:, k]
+        e2 = tri[:, (k + 2) % 3] - tri[:, k]
+        if weighting == "uniform":
+            w = fn
+        elif weighting == "area":
+            w = cross
+        elif weighting == "angle":
+            ang = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
+            w = ang[:, None] * fn
+        else:
+            l2 = np.einsum("ij,ij->i", e1, e1) * np.einsum("ij,ij->i", e2, e2)
+            ok = l2 > 0
+            w = np.where(ok[:, None], cross / np.where(ok, l2, 1.0)[:, None], cross)
+        out[:, k] = np.where(np.any(fn != 0, axis=1)[:, None], w, 0.0)   # degenerate faces contribute nothing
+    return out
+
+
 def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: str = "angle"):
     """Estimate unit vertex normals from the faces.
 
@@ -103,25 +137,12 @@ def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: 
     tri = v[f]                                              # (F, 3, 3)
     fn = face_normals(v, f)                                 # (F, 3)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    w = corner_weights(v, f, weighting)                     # (F, 3, 3)
     acc = np.zeros((n_ids, 3))
     mag = np.zeros(n_ids)                                   # sum of |weight|, for a relative zero test
     for k in range(3):                                      # the three corners of every face at once
-        e1 = tri[:, (k + 1) % 3] - tri[:, k]
-        e2 = tri[:, (k + 2) % 3] - tri[:, k]
-        if weighting == "uniform":
-            w = fn
-        elif weighting == "area":
-            w = cross
-        elif weighting == "angle":
-            ang = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
-            w = ang[:, None] * fn
-        else:
-            l2 = np.einsum("ij,ij->i", e1, e1) * np.einsum("ij,ij->i", e2, e2)
-            ok = l2 > 0
-            w = np.where(ok[:, None], cross / np.where(ok, l2, 1.0)[:, None], cross)
-        w = np.where(np.any(fn != 0, axis=1)[:, None], w, 0.0)   # degenerate faces contribute nothing
-        np.add.at(acc, ids[f[:, k]], w)
-        np.add.at(mag, ids[f[:, k]], np.linalg.norm(w, axis=1))
+        np.add.at(acc, ids[f[:, k]], w[:, k])
+        np.add.at(mag, ids[f[:, k]], np.linalg.norm(w[:, k], axis=1))
     # fallback for sums that vanished (to rounding, relative to their terms):
     # the normal of the largest incident face
     area = np.linalg.norm(cross, axis=1)

@@ -206,14 +206,17 @@ def metrics_document(result, files: list[str] | None = None, write_time: float |
         "git_sha": _git_sha(),
         "libraries": _versions(),
         "scene": {
-            "shape": req.shape, "params": result.mesh.metadata.get("params", {}),
+            "shape": result.mesh.metadata.get("shape", req.shape), "params": result.mesh.metadata.get("params", {}),
             "tessellation": result.mesh.metadata.get("kind", "grid" if req.shape.startswith("sine") else "rings"),
-            "facets": req.facets, "triangles": int(len(result.mesh.faces)),
-            "vertices": int(len(result.mesh.vertices)), "normals": req.normals, "size": list(req.size),
+            "crease_deg": req.crease,
+            "facets": result.mesh.metadata.get("facets", req.facets), "triangles": int(len(result.mesh.faces)),
+            "vertices": int(len(result.mesh.vertices)),
+            "normals": result.diagnostics.get("normals_used", req.normals), "size": list(req.size),
             "light": list(req.light), "kd": 1.0, "camera": cam.to_json(),
         },
         "plan": plan,
-        "reference": ({"kind": "analytic", "image": "reference.exr" if files is not None else None}
+        "reference": ({**(result.reference_info or {"kind": "analytic"}),
+                       "image": "reference.exr" if files is not None else None}
                       if result.reference is not None else None),
         "modes": modes,
         "normals_error_deg": result.normals_error_deg,

@@ -11,6 +11,7 @@ outputs need, each with the reason; ``render(request)`` runs exactly those.
 from __future__ import annotations
 
 import math
+import os
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -24,7 +25,7 @@ __all__ = ["RenderRequest", "Stage", "plan", "render", "compare", "RenderResult"
            "ShadedMesh",
            "NORMAL_KINDS", "DEFAULT_LIGHT"]
 
-NORMAL_KINDS = ("analytic", "uniform", "area", "angle", "max")
+NORMAL_KINDS = ("analytic", "file", "uniform", "area", "angle", "max")
 DEFAULT_LIGHT = (-1 / math.sqrt(3), 1 / math.sqrt(3), 1 / math.sqrt(3))
 DEFAULT_FACETS = {"sphere": 16, "cylinder": 16, "sine": 8, "sine2": 8}
 
@@ -48,13 +49,25 @@ class RenderRequest:
     Parameters
     ----------
     shape : {"sphere", "cylinder", "sine", "sine2"}
+        The procedural shape (ignored when ``mesh`` is given).
     params : dict
         Surface parameters (e.g. ``{"radius": 1.0}``); defaults per shape.
     facets : int or None
         Tessellation density (shape's default when None).
     sphere_kind : {"uv", "ico"}
     modes : tuple of str, or "all"
-    normals : {"analytic", "uniform", "area", "angle", "max"}
+    normals : {"analytic", "file", "uniform", "area", "angle", "max"} or None
+        None means "analytic" for a shape, and for a mesh "file" when it has
+        normals, else "angle".
+    mesh : path, trimesh.Trimesh or pyvista.PolyData, optional
+        A real mesh instead of a procedural shape.
+    reference : path, trimesh.Trimesh or pyvista.PolyData, optional
+        A finer mesh of the same object, the reference for a real mesh (Phong
+        shading of its own normals). Without it, a Loop-subdivided copy of the
+        input is used.
+    crease : float, optional
+        Split vertices where adjacent faces meet at more than this many degrees
+        (estimated normals only); without it every edge is smoothed.
     size : (W, H)
     light : (3,) direction toward the light; normalised here.
     projection : {"orthographic", "perspective"}
@@ -75,7 +88,10 @@ class RenderRequest:
     facets: int | None = None
     sphere_kind: str = "uv"
     modes: tuple = ("flat", "gouraud", "gouraud-signed", "phong", "slerp")
-    normals: str = "analytic"
+    normals: str | None = None
+    mesh: object = None
+    reference: object = None
+    crease: float | None = None
     size: tuple = (512, 512)
     light: tuple = DEFAULT_LIGHT
     projection: str = "orthographic"
@@ -91,11 +107,30 @@ class RenderRequest:
     def __post_init__(self):
         from assets_gen import SHAPES
 
-        if self.shape not in SHAPES:
+        if self.mesh is None and self.shape not in SHAPES:
             raise ValueError(f"unknown shape {self.shape!r}; expected one of {', '.join(SHAPES)}")
         object.__setattr__(self, "modes", resolve_modes(self.modes))
-        if self.normals not in NORMAL_KINDS:
+        if self.normals is not None and self.normals not in NORMAL_KINDS:
             raise ValueError(f"unknown normals {self.normals!r}; expected one of {', '.join(NORMAL_KINDS)}")
+        if self.mesh is None:
+            if self.normals is None:
+                object.__setattr__(self, "normals", "analytic")
+            if self.normals == "file":
+                raise ValueError(f"--normals file needs a mesh file; the procedural {self.shape} has exact "
+                                 "normals: use --normals analytic or an estimate (uniform, area, angle, max)")
+            if self.reference is not None:
+                raise ValueError("--reference is for real meshes; a procedural shape is scored against its "
+                                 "analytic surface")
+        elif self.normals == "analytic":
+            raise ValueError("--normals analytic needs an analytic surface, which a mesh file does not have; "
+                             "use file, uniform, area, angle or max")
+        if self.crease is not None:
+            if not (math.isfinite(self.crease) and 0 <= self.crease <= 180):
+                raise ValueError(f"--crease must be an angle in [0, 180] degrees, got {self.crease!r}")
+            if self.normals in ("analytic", "file"):
+                raise ValueError(f"--crease splits estimated normals; it cannot apply to --normals {self.normals}")
+            if self.mesh is None:
+                raise ValueError("--crease applies to mesh files; procedural shapes carry their own exact normals")
         object.__setattr__(self, "light", _unit_light(self.light))
         if self.projection not in ("orthographic", "perspective"):
             raise ValueError(f"camera must be 'orthographic' or 'perspective', got {self.projection!r}")
@@ -131,6 +166,10 @@ class Stage:
     reason: str
 
 
+def _describe(obj) -> str:
+    return str(obj) if isinstance(obj, (str, os.PathLike)) else type(obj).__name__
+
+
 def plan(request: RenderRequest) -> tuple[Stage, ...]:
     """The stages ``render(request)`` will run, in order, each with its reason.
 
@@ -142,9 +181,17 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
     for m in request.modes:
         for n in sorted(MODES[m].needs):
             needs.setdefault(n, []).append(m)
-    stages = [Stage("tessellate", f"{request.shape} at {request.facets} facets")]
-    if request.normals != "analytic":
-        stages.append(Stage(f"normals:{request.normals}", f"--normals {request.normals} estimates vertex normals"))
+    if request.mesh is None:
+        stages = [Stage("tessellate", f"{request.shape} at {request.facets} facets")]
+    else:
+        stages = [Stage("load", f"mesh {_describe(request.mesh)}")]
+    if request.normals not in (None, "analytic", "file"):
+        why = f"--normals {request.normals} estimates vertex normals"
+        if request.crease is not None:
+            why += f", split at creases over {request.crease:g} degrees"
+        stages.append(Stage(f"normals:{request.normals}", why))
+    elif request.normals is None:
+        stages.append(Stage("normals:file-or-angle", "the file's normals if it has them, else angle-weighted"))
     stages.append(Stage("rasterize", "every mode shades the G-buffer"))
     if request.projection == "perspective":
         stages.append(Stage("weights:perspective", "perspective camera: perspective-correct weights"))
@@ -157,7 +204,11 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
     if per_pixel and (request.scores or request.buffers):
         why = "normal_error_deg" if request.scores else "the G-buffer file"
         stages.append(Stage("interpolate:normal", f"{why} needs per-pixel normals of " + ", ".join(per_pixel)))
-    if request.scores:
+    if request.scores and request.mesh is not None:
+        what = (f"the finer mesh {_describe(request.reference)}" if request.reference is not None
+                else "a Loop-subdivided copy of the input")
+        stages.append(Stage("reference", f"scores compare against {what}, Phong-shaded"))
+    elif request.scores:
         stages.append(Stage("reference", "scores compare against the analytic surface"))
         stages.append(Stage("scores", "scores are on (--no-scores turns them off)"))
     return tuple(stages)
@@ -197,6 +248,7 @@ class RenderResult:
     time_s: dict
     mode_time_s: dict
     diagnostics: dict
+    reference_info: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -221,12 +273,6 @@ class _Clock:
             yield
         finally:
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - t0
-
-
-def _camera_for(request: RenderRequest, surface) -> Camera:
-    center, radius = surface.bounding_sphere()
-    return frame_camera(center, radius, request.size, request.projection, eye=request.eye,
-                        target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
 
 
 @dataclass(frozen=True)
@@ -326,19 +372,74 @@ def render(request: RenderRequest) -> RenderResult:
     Raises
     ------
     ValueError for a scene that cannot be rendered as asked (e.g. geometry
-    behind a perspective camera), with a message saying what to change.
+    behind a perspective camera, or a broken mesh file), with a message saying
+    what to change.
     """
-    from .kernels import angle_between
-    from .normals import estimate_vertex_normals
-
     import trimesh  # noqa: F401  (imported before the clock: ~0.4 s cold, not a tessellation cost)
 
-    from .budget import check_memory, mesh_size
+    from .kernels import normalize
+    from .mesh import Mesh
 
     stages = plan(request)
     names = {s.name for s in stages}
     clock = _Clock()
     t_start = time.perf_counter()
+    diagnostics: dict = {}
+    if request.mesh is None:
+        src = _procedural_source(request, clock, diagnostics)
+    else:
+        src = _mesh_source(request, clock, diagnostics)
+    camera = frame_camera(src.center, src.radius, request.size, request.projection, eye=request.eye,
+                          target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
+    shaded = shade_mesh(Mesh(src.vertices, src.faces, normalize(src.normals)[0]), camera, request.light,
+                        request.modes, may_cull=src.may_cull, want_normals=request.scores or request.buffers,
+                        clock=clock)
+    gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
+    diagnostics.update(shaded.diagnostics)
+    reference = scores = surface_mask = None
+    if request.scores:
+        from .scores import score
+
+        with clock("reference"):
+            reference = src.reference(camera, request.light)
+            _require_finite("reference", reference.image)
+        with clock("scores"):
+            surface_mask = gbuf.mask & reference.mask
+            scores = {}
+            for m, res in results.items():
+                normal_img = gbuf.scatter(res.normal) if res.normal is not None else None
+                scores[m] = score(res.image, reference.image, surface_mask, data_range=1.0,
+                                  normal=normal_img, true_normal=reference.normal)
+    times = {k: v for k, v in clock.times.items() if k in names or k in ("tessellate", "load", "normals")}
+    times["shade"] = sum(mode_times.values())
+    times["total"] = time.perf_counter() - t_start
+    return RenderResult(request=request, plan=stages, mesh=src.mesh, camera=camera, gbuffer=gbuf, modes=results,
+                        reference=reference, scores=scores, surface_mask=surface_mask,
+                        normals_error_deg=src.normals_error, time_s=times, mode_time_s=mode_times,
+                        diagnostics=diagnostics, reference_info=src.reference_info)
+
+
+@dataclass(frozen=True)
+class _Source:
+    """What the pipeline renders: geometry, normals, framing and how to make its reference."""
+
+    mesh: object                  # trimesh.Trimesh, with metadata for the report
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    center: np.ndarray
+    radius: float
+    may_cull: bool
+    normals_error: dict | None
+    reference: object             # callable (camera, light) -> Reference
+    reference_info: dict
+
+
+def _procedural_source(request, clock, diagnostics) -> _Source:
+    from .budget import check_memory, mesh_size
+    from .kernels import angle_between
+    from .normals import estimate_vertex_normals
+
     surface = request.surface()
     # refuse, before allocating anything, a render that cannot fit in memory
     # (invalid facet counts get their own message from the tessellation below)
@@ -357,7 +458,6 @@ def render(request: RenderRequest) -> RenderResult:
         # the tessellation carries the analytic normals (split rims keep their own)
         analytic = np.array(mesh.vertex_normals, dtype=np.float64)
     normals_error = None
-    diagnostics: dict = {}
     with clock("normals"):
         if request.normals == "analytic":
             vnormals = analytic
@@ -366,36 +466,108 @@ def render(request: RenderRequest) -> RenderResult:
             diagnostics["normal_estimation_fallback"] = n_fb
             ang = np.degrees(angle_between(vnormals, analytic))
             normals_error = {"mean": float(ang.mean()), "max": float(ang.max())}
-    camera = _camera_for(request, surface)
-    from .kernels import normalize
-    from .mesh import Mesh
+    center, radius = surface.bounding_sphere()
 
-    shaded = shade_mesh(Mesh(vertices, faces, normalize(vnormals)[0]), camera, request.light, request.modes,
-                        may_cull=surface.closed, want_normals=request.scores or request.buffers, clock=clock)
-    gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
-    diagnostics.update(shaded.diagnostics)
-    reference = scores = surface_mask = None
-    if request.scores:
+    def reference(camera, light):
         from .reference import render_reference
-        from .scores import score
 
-        with clock("reference"):
-            reference = render_reference(surface, camera, request.light)
-            _require_finite("reference", reference.image)
-        with clock("scores"):
-            surface_mask = gbuf.mask & reference.mask
-            scores = {}
-            for m, res in results.items():
-                normal_img = gbuf.scatter(res.normal) if res.normal is not None else None
-                scores[m] = score(res.image, reference.image, surface_mask, data_range=1.0,
-                                  normal=normal_img, true_normal=reference.normal)
-    times = {k: v for k, v in clock.times.items() if k in names or k in ("tessellate", "normals")}
-    times["shade"] = sum(mode_times.values())
-    times["total"] = time.perf_counter() - t_start
-    return RenderResult(request=request, plan=stages, mesh=mesh, camera=camera, gbuffer=gbuf, modes=results,
-                        reference=reference, scores=scores, surface_mask=surface_mask,
-                        normals_error_deg=normals_error, time_s=times, mode_time_s=mode_times,
-                        diagnostics=diagnostics)
+        return render_reference(surface, camera, light)
+
+    return _Source(mesh, vertices, faces, vnormals, center, radius, surface.closed, normals_error, reference,
+                   {"kind": "analytic"})
+
+
+def _mesh_normals(loaded, kind, crease, diagnostics):
+    """Vertex normals for a loaded mesh: the file's, or estimated (optionally crease-split).
+
+    Returns (vertices, faces, normals, kind used)."""
+    from .loading import crease_split
+    from .normals import estimate_vertex_normals
+
+    if kind is None:
+        # a crease angle asks for estimated normals; otherwise the file's when it has them
+        kind = "file" if loaded.normals is not None and crease is None else "angle"
+    if kind == "file":
+        if loaded.normals is None:
+            raise ValueError(f"{loaded.source} has no vertex normals; use --normals uniform, area, angle or max")
+        return loaded.vertices, loaded.faces, loaded.normals, kind
+    if crease is not None:
+        v, f, n = crease_split(loaded.vertices, loaded.faces, kind, crease)
+        return v, f, n, kind
+    n, n_fb = estimate_vertex_normals(loaded.vertices, loaded.faces, kind)
+    diagnostics["normal_estimation_fallback"] = n_fb
+    return loaded.vertices, loaded.faces, n, kind
+
+
+def _mesh_source(request, clock, diagnostics) -> _Source:
+    import trimesh
+
+    from .budget import check_memory
+    from .loading import from_object
+
+    with clock("load"):
+        loaded = from_object(request.mesh)
+    check_memory(f"the mesh {loaded.name}", len(loaded.vertices), len(loaded.faces), request.size,
+                 len(request.modes), request.scores, request.max_memory)
+    with clock("normals"):
+        v, f, n, kind = _mesh_normals(loaded, request.normals, request.crease, diagnostics)
+    diagnostics["normals_used"] = kind
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    center = (lo + hi) / 2
+    radius = float(np.max(np.linalg.norm(v - center, axis=1))) or 1.0
+    mesh = trimesh.Trimesh(vertices=v, faces=f, vertex_normals=n, process=False, validate=False,
+                           metadata={"shape": "mesh", "params": {"source": loaded.source, "name": loaded.name},
+                                     "facets": None, "kind": "file"})
+    info: dict = {}
+
+    def reference(camera, light):
+        ref_mesh, desc = _reference_mesh(request, loaded)
+        info.update(desc)
+        return render_mesh_reference(ref_mesh, camera, light)
+
+    return _Source(mesh, v, f, n, center, radius, True, None, reference, info)
+
+
+LOOP_ITERATIONS = 2
+
+
+def _reference_mesh(request, loaded):
+    """The reference geometry for a real mesh: the given finer mesh, or Loop subdivision."""
+    import trimesh
+
+    from .kernels import normalize
+    from .loading import from_object
+    from .mesh import Mesh
+    from .normals import estimate_vertex_normals, weld
+
+    if request.reference is not None:
+        ref = from_object(request.reference)
+        n = ref.normals if ref.normals is not None else estimate_vertex_normals(ref.vertices, ref.faces, "angle")[0]
+        return (Mesh(ref.vertices, ref.faces, normalize(n)[0]),
+                {"kind": "mesh", "source": ref.source, "triangles": int(len(ref.faces)),
+                 "normals": "file" if ref.normals is not None else "angle"})
+    # weld by position first so split vertices (hard edges, seams) do not tear open
+    ids = weld(loaded.vertices)
+    first = np.zeros(int(ids.max()) + 1, dtype=np.intp)
+    first[ids] = np.arange(len(ids))
+    v, f = trimesh.remesh.subdivide_loop(loaded.vertices[first], ids[loaded.faces], iterations=LOOP_ITERATIONS)
+    n, _ = estimate_vertex_normals(v, f, "angle")
+    return (Mesh(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.intp), n),
+            {"kind": "loop-subdivision", "iterations": LOOP_ITERATIONS, "triangles": int(len(f)),
+             "normals": "angle"})
+
+
+def render_mesh_reference(mesh, camera, light):
+    """Phong shading of a (finer) mesh's own vertex normals, with the same camera and light.
+
+    Returns a ``Reference``: image, coverage mask, per-pixel Phong normal and depth.
+    """
+    from .reference import Reference
+
+    out = shade_mesh(mesh, camera, light, ("phong",), may_cull=True, want_normals=True)
+    g = out.gbuffer
+    res = out.modes["phong"]
+    return Reference(image=res.image, mask=g.mask, normal=g.scatter(res.normal), depth=g.depth.astype(np.float64))
 
 
 def compare(request: RenderRequest) -> Comparison:

@@ -122,7 +122,8 @@ def test_cli_explain_renders_nothing(tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["cube"], "Invalid value for 'SHAPE'"),
+    (["cube"], "'cube' is not one of sphere, cylinder, sine, sine2 nor a mesh file"),
+    (["missing.ply"], "'missing.ply': no such file"),
     (["sphere", "--modes", "phong,toon"], "unknown shading mode 'toon'"),
     (["sphere", "--size", "0x5"], "expected W or WxH with positive integers"),
     (["sphere", "--size", "big"], "expected W or WxH in pixels"),
