@@ -38,6 +38,7 @@ import numpy as np  # noqa: E402
 from assets_gen import Sphere  # noqa: E402
 from meshshade.camera import frame_camera  # noqa: E402
 from meshshade.mesh import Mesh  # noqa: E402
+from meshshade.crosscheck import VTKScene  # noqa: E402
 from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest, _Clock, render, shade_mesh  # noqa: E402
 
 MODES4 = ("flat", "gouraud", "phong", "slerp")
@@ -107,48 +108,6 @@ def floor_pass(size, runs):
 
 
 # ---------------------------------------------------------------- VTK
-class VTKScene:
-    """The same mesh, camera and light in VTK (pyvista off-screen): our vertex normals as
-    point data, one directional scene light, ambient 0, specular 0, diffuse 1, MSAA off."""
-
-    def __init__(self, mesh: Mesh, cam, light):
-        import pyvista as pv
-
-        faces = np.hstack([np.full((len(mesh.faces), 1), 3), mesh.faces]).ravel()
-        poly = pv.PolyData(mesh.vertices, faces)
-        poly.point_data["Normals"] = mesh.vertex_normals
-        poly.point_data.active_normals_name = "Normals"
-        w, h = cam.size
-        self.pl = pv.Plotter(off_screen=True, window_size=(w, h), lighting=None)
-        self.actor = self.pl.add_mesh(poly, color="white", smooth_shading=True, ambient=0.0, specular=0.0,
-                                      diffuse=1.0)
-        self.pl.disable_anti_aliasing()
-        self.pl.render_window.SetMultiSamples(0)
-        lt = pv.Light(light_type="scene light", position=tuple(light), focal_point=(0.0, 0.0, 0.0),
-                      intensity=1.0)
-        lt.positional = False
-        self.pl.add_light(lt)
-        c = self.pl.camera
-        c.parallel_projection = cam.projection == "orthographic"
-        c.position, c.focal_point, c.up = cam.eye, cam.target, cam.up
-        c.parallel_scale = cam.height / 2
-        c.clipping_range = (max(cam.near, 1e-3), cam.far)
-        self.pl.show(auto_close=False)
-        self.window = self.pl.render_window
-        self.prop = self.actor.GetProperty()
-
-    def render(self, interpolation: str) -> np.ndarray:
-        if interpolation == "flat":
-            self.prop.SetInterpolationToFlat()
-        else:
-            self.prop.SetInterpolationToPhong()
-        self.window.Render()               # screenshot() alone does not re-render (PERFORMANCE.md)
-        return self.pl.screenshot(return_img=True)
-
-    def close(self):
-        self.pl.close()
-
-
 def bench_vtk(vtk: VTKScene, runs):
     four = timed(lambda: [vtk.render(i) for i in ("flat", "phong", "phong", "phong")], runs)
     phong = timed(lambda: vtk.render("phong"), runs)
@@ -264,7 +223,7 @@ def main():
             phong, _ = bench_ours(mesh, cam, ("phong",), runs)
             vtk = VTKScene(mesh, cam, light)
             vtk_four, vtk_phong = bench_vtk(vtk, runs)
-            img = vtk.render("phong")[..., 0].astype(np.float64) / 255.0
+            img = vtk.render("phong")
             vtk.close()
             ours = np.clip(out.modes["phong"].image, 0, 1)
             cover = out.gbuffer.mask

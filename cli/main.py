@@ -245,6 +245,57 @@ def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_job
                                     "timing-grade figures)"))
 
 
+@main.command()
+@click.argument("shape", metavar="SHAPE|PATH")
+@click.option("--facets", type=int, default=None, help="Tessellation density for a procedural shape.")
+@click.option("--normals", type=click.Choice(NORMALS), default=None, help="Vertex normals (as for render).")
+@click.option("--size", default="512", show_default=True, help="Image size W or WxH, pixels.")
+@click.option("--light", type=VEC3, default=None, help="Direction toward the light.")
+@click.option("--camera", "projection", type=click.Choice(["orthographic", "perspective"]),
+              default="orthographic", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON to stdout.")
+def crosscheck(shape, facets, normals, size, light, projection, as_json):
+    """Render SHAPE|PATH with VTK (pyvista off-screen) and with meshshade, flat and Phong,
+    and report how far apart they are over the pixels we cover, in 1/255 units."""
+    import json
+
+    from meshshade.crosscheck import crosscheck as run_crosscheck
+    from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest
+
+    shape, mesh_path = _source(shape)
+    try:
+        req = RenderRequest(shape=shape if mesh_path is None else "sphere", mesh=mesh_path, facets=facets,
+                            normals=normals, size=_size(size), light=light or DEFAULT_LIGHT, projection=projection)
+        out = run_crosscheck(req)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    for mode, r in out.items():
+        _log(f"{mode:<6} |ours - VTK| mean {r['mean_abs_255']:.3f}/255, 99th percentile {r['p99_abs_255']:.3f}/255, "
+             f"max {r['max_abs_255']:.1f}/255 over {r['pixels']} covered pixels"
+             + ("  (VTK's 'Gouraud' is Phong, so it is not compared)" if mode == "phong" else ""))
+    if as_json:
+        click.echo(json.dumps(out, indent=2))
+
+
+@main.command()
+@click.argument("shape", metavar="SHAPE|PATH")
+@click.option("--facets", type=int, default=None, help="Tessellation density for a procedural shape.")
+@click.option("--normals", "show_normals", is_flag=True, help="Draw the vertex normals as glyphs.")
+@click.option("--screenshot", type=click.Path(dir_okay=False), default=None,
+              help="Render off-screen into this PNG instead of opening a window.")
+def view(shape, facets, show_normals, screenshot):
+    """Open a pyvista window with the mesh, its edges and (optionally) its normals."""
+    from meshshade.viewer import view as run_view
+
+    shape, mesh_path = _source(shape)
+    try:
+        run_view(mesh_path or shape, facets=facets, show_normals=show_normals, screenshot=screenshot)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    if screenshot:
+        _log(f"wrote {screenshot}")
+
+
 def _float_list(name: str, text: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(p) for p in text.split(",") if p.strip())

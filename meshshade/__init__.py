@@ -20,6 +20,7 @@ _LAZY = {
     "RenderResult": "pipeline", "Comparison": "pipeline", "Stage": "pipeline", "shade_mesh": "pipeline",
     "write_outputs": "output", "metrics_document": "output",
     "Camera": "camera", "GBuffer": "raster", "rasterize": "raster",
+    "to_pyvista": "viewer", "crosscheck": "crosscheck", "load_mesh": "loading",
     "sweep": "sweeps", "SweepSpec": "sweeps", "ResultRow": "sweeps", "write_report": "report",
 }
 

@@ -82,6 +82,22 @@ def _has_file_normals(geom) -> bool:
     return "vertex_normals" in geom._cache.cache
 
 
+def _check_binary_stl(p: Path) -> None:
+    """A binary STL records its triangle count; a file shorter than that is truncated."""
+    size = p.stat().st_size
+    with open(p, "rb") as fh:
+        head = fh.read(84)
+    if head[:5].lower() == b"solid" and b"facet" in open(p, "rb").read(4096):
+        return                                         # ASCII STL
+    if len(head) < 84:
+        raise MeshLoadError(f"{p}: {size} bytes is shorter than a binary STL header (84); the file is truncated")
+    count = int.from_bytes(head[80:84], "little")
+    expected = 84 + 50 * count
+    if size < expected:
+        raise MeshLoadError(f"{p}: its header records {count} triangles ({expected} bytes) but the file has "
+                            f"{size} bytes; the file is truncated")
+
+
 def load_mesh(path) -> LoadedMesh:
     """Read a mesh file (OBJ, PLY, STL, OFF, GLB/glTF, or anything else trimesh reads).
 
@@ -99,6 +115,8 @@ def load_mesh(path) -> LoadedMesh:
         raise MeshLoadError(f"{p}: is a directory; expected a mesh file")
     if p.stat().st_size == 0:
         raise MeshLoadError(f"{p}: the file is empty; expected a mesh ({', '.join(FORMATS)})")
+    if p.suffix.lower() == ".stl":
+        _check_binary_stl(p)
     try:
         loaded = trimesh.load(str(p), process=False)
     except Exception as exc:  # trimesh raises many kinds for broken files

@@ -230,6 +230,8 @@ class RenderResult:
     scores : dict name -> Scores, or None without scores.
     surface_mask : (H, W) bool or None, covered by both mesh and true surface.
     normals_error_deg : dict or None, estimated vs analytic vertex normals.
+    reference_info : dict, what the reference was (analytic, finer mesh, Loop subdivision).
+    shaded_mesh : meshshade.mesh.Mesh, the geometry and vertex normals actually shaded.
     time_s : dict stage -> seconds (``shade`` times are per mode in ``mode_time_s``).
     mode_time_s : dict mode -> seconds.
     diagnostics : dict
@@ -249,6 +251,7 @@ class RenderResult:
     mode_time_s: dict
     diagnostics: dict
     reference_info: dict = field(default_factory=dict)
+    shaded_mesh: object = None
 
 
 @dataclass(frozen=True)
@@ -391,9 +394,9 @@ def render(request: RenderRequest) -> RenderResult:
         src = _mesh_source(request, clock, diagnostics)
     camera = frame_camera(src.center, src.radius, request.size, request.projection, eye=request.eye,
                           target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
-    shaded = shade_mesh(Mesh(src.vertices, src.faces, normalize(src.normals)[0]), camera, request.light,
-                        request.modes, may_cull=src.may_cull, want_normals=request.scores or request.buffers,
-                        clock=clock)
+    shaded_mesh = Mesh(src.vertices, src.faces, normalize(src.normals)[0])
+    shaded = shade_mesh(shaded_mesh, camera, request.light, request.modes, may_cull=src.may_cull,
+                        want_normals=request.scores or request.buffers, clock=clock)
     gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
     diagnostics.update(shaded.diagnostics)
     reference = scores = surface_mask = None
@@ -416,7 +419,7 @@ def render(request: RenderRequest) -> RenderResult:
     return RenderResult(request=request, plan=stages, mesh=src.mesh, camera=camera, gbuffer=gbuf, modes=results,
                         reference=reference, scores=scores, surface_mask=surface_mask,
                         normals_error_deg=src.normals_error, time_s=times, mode_time_s=mode_times,
-                        diagnostics=diagnostics, reference_info=src.reference_info)
+                        diagnostics=diagnostics, reference_info=src.reference_info, shaded_mesh=shaded_mesh)
 
 
 @dataclass(frozen=True)

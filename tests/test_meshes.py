@@ -1,0 +1,219 @@
+"""Real meshes: formats, normals (file, estimated, creases), bad files, library objects,
+references, and the cross-check against VTK."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+from assets_gen import Cylinder, Sphere
+from meshshade.loading import MeshLoadError, from_object, load_mesh
+from meshshade.pipeline import RenderRequest, render
+from meshshade_cli.main import main
+
+SIZE = (64, 48)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("meshes")
+    ico = trimesh.creation.icosphere(2)
+    out = {}
+    for ext in ("obj", "ply", "stl", "off", "glb"):
+        p = d / f"ico.{ext}"
+        ico.export(p)
+        out[ext] = p
+    # normals in the file
+    (d / "ico_n.obj").write_text(trimesh.exchange.obj.export_obj(ico, include_normals=True))
+    out["obj_n"] = d / "ico_n.obj"
+    # a quad mesh: a unit square made of two quads
+    (d / "quads.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\nv 1 1 0\nv 2 1 0\nf 1 2 5 4\nf 2 3 6 5\n")
+    out["quads"] = d / "quads.obj"
+    # a two-geometry scene with transforms
+    scene = trimesh.Scene()
+    scene.add_geometry(trimesh.creation.box(), transform=trimesh.transformations.translation_matrix([3, 0, 0]))
+    scene.add_geometry(trimesh.creation.box(), transform=trimesh.transformations.translation_matrix([-3, 0, 0]))
+    scene.export(d / "scene.glb")
+    out["scene"] = d / "scene.glb"
+    # a cube with authored per-face normals: 24 split vertices
+    cube = trimesh.creation.box()
+    v = cube.vertices[cube.faces].reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    n = np.repeat(cube.face_normals, 3, axis=0)
+    hard = trimesh.Trimesh(v, f, vertex_normals=n, process=False)
+    (d / "cube_hard.obj").write_text(trimesh.exchange.obj.export_obj(hard, include_normals=True))
+    out["cube_hard"] = d / "cube_hard.obj"
+    # a CAD cylinder without normals
+    cyl = Cylinder(radius=1.0, height=1.5).tessellate(24)
+    trimesh.Trimesh(cyl.vertices, cyl.faces, process=False).export(d / "cyl.stl")
+    out["cyl"] = d / "cyl.stl"
+    return out
+
+
+@pytest.mark.parametrize("ext", ["obj", "ply", "stl", "off", "glb"])
+def test_formats_load_and_render(files, ext):
+    lm = load_mesh(files[ext])
+    assert len(lm.faces) == 320
+    r = render(RenderRequest(mesh=files[ext], size=SIZE, modes=("flat", "phong")))
+    assert r.gbuffer.mask.sum() > 500
+    mask = r.gbuffer.mask
+    assert not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())   # framed
+    assert r.scores["phong"].psnr_surface > 25
+
+
+def test_quads_are_triangulated_and_scenes_flattened(files):
+    q = load_mesh(files["quads"])
+    assert q.faces.shape == (4, 3)
+    s = load_mesh(files["scene"])
+    assert len(s.faces) == 24
+    assert np.isclose(s.vertices[:, 0].max(), 3.5) and np.isclose(s.vertices[:, 0].min(), -3.5)
+
+
+def test_file_normals_are_the_default_and_kept_sharp(files):
+    r = render(RenderRequest(mesh=files["obj_n"], size=SIZE, modes=("phong",), scores=False))
+    assert r.diagnostics["normals_used"] == "file"
+    r = render(RenderRequest(mesh=files["ply"], size=SIZE, modes=("phong",), scores=False))
+    assert r.diagnostics["normals_used"] == "angle"              # no normals in the file
+    # authored hard edges: per-face normals on split vertices make Phong equal flat
+    r = render(RenderRequest(mesh=files["cube_hard"], size=SIZE, modes=("flat", "phong"), scores=False,
+                             eye=(3, 2, 4), light=(0.3, 0.8, 0.5)))
+    np.testing.assert_allclose(r.modes["phong"].values, r.modes["flat"].values, atol=1e-12)
+
+
+def test_crease_keeps_cad_caps_flat(files):
+    kw = dict(mesh=files["cyl"], size=(96, 96), modes=("flat", "phong"), scores=False, eye=(0, 4, 2.5),
+              light=(0.2, 1.0, 0.3), normals="angle")
+    sharp = render(RenderRequest(crease=30, **kw))
+    smooth = render(RenderRequest(**kw))
+    fn = sharp.shaded_mesh.face_normals
+    on_cap = np.abs(fn[sharp.gbuffer.face][:, 1]) > 0.999
+    np.testing.assert_allclose(sharp.modes["phong"].values[on_cap], sharp.modes["flat"].values[on_cap], atol=1e-12)
+    fn2 = smooth.shaded_mesh.face_normals
+    on_cap2 = np.abs(fn2[smooth.gbuffer.face][:, 1]) > 0.999
+    assert np.abs(smooth.modes["phong"].values[on_cap2] - smooth.modes["flat"].values[on_cap2]).max() > 0.05
+
+
+@pytest.mark.parametrize("normals,msg", [("analytic", "--normals analytic needs an analytic surface")])
+def test_analytic_normals_refused_for_files(files, normals, msg):
+    with pytest.raises(ValueError, match=msg):
+        RenderRequest(mesh=files["ply"], normals=normals)
+
+
+def test_file_normals_refused_for_shapes():
+    with pytest.raises(ValueError, match="--normals file needs a mesh file"):
+        RenderRequest(shape="sphere", normals="file")
+
+
+def _write(path, data):
+    path.write_bytes(data)
+    return path
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    ico = trimesh.creation.icosphere(1)
+    blobs = {"ply": trimesh.exchange.ply.export_ply(ico, encoding="binary"),
+             "stl": trimesh.exchange.stl.export_stl(ico),
+             "off": trimesh.exchange.off.export_off(ico).encode(),
+             "glb": trimesh.exchange.gltf.export_glb(trimesh.Scene(ico))}
+    out = {f"truncated.{k}": _write(d / f"truncated.{k}", v[: len(v) // 2]) for k, v in blobs.items()}
+    out["empty.obj"] = _write(d / "empty.obj", b"")
+    out["garbage.ply"] = _write(d / "garbage.ply", np.random.default_rng(1).bytes(4000))
+    out["nan.obj"] = _write(d / "nan.obj", b"v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n")
+    out["inf.off"] = _write(d / "inf.off", b"OFF\n3 1 0\n0 0 0\n1 0 inf\n0 1 0\n3 0 1 2\n")
+    out["range.off"] = _write(d / "range.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n")
+    out["cloud.ply"] = _write(d / "cloud.ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+                              b"property float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n")
+    return out
+
+
+@pytest.mark.parametrize("name,message", [
+    ("empty.obj", "the file is empty"),
+    ("truncated.ply", "the file may be truncated"),
+    ("truncated.stl", "the file is truncated"),
+    ("truncated.off", "the file may be truncated"),
+    ("truncated.glb", "the file may be truncated"),
+    ("garbage.ply", "cannot read it as a mesh"),
+    ("nan.obj", "vertices are NaN or Inf"),
+    ("inf.off", "vertices are NaN or Inf"),
+    ("range.off", "face index outside the range"),
+    ("cloud.ply", "a point cloud with 3 points and no faces"),
+])
+def test_bad_files_one_line_exit_2(bad, name, message, tmp_path):
+    r = CliRunner().invoke(main, ["render", str(bad[name]), "--size", "16", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_library_accepts_trimesh_and_polydata():
+    import pyvista as pv
+
+    ico = trimesh.creation.icosphere(2)
+    a = render(RenderRequest(mesh=ico, size=SIZE, modes=("phong",), scores=False))
+    poly = pv.PolyData(np.asarray(ico.vertices), np.hstack([np.full((len(ico.faces), 1), 3), ico.faces]).ravel())
+    poly.point_data["Normals"] = -np.asarray(ico.vertex_normals)        # deliberately inverted normals
+    b = render(RenderRequest(mesh=poly, size=SIZE, modes=("phong",), scores=False))
+    assert b.diagnostics["normals_used"] == "file"                     # the PolyData's point normals are used
+    np.testing.assert_allclose(b.shaded_mesh.vertex_normals, -np.asarray(ico.vertex_normals), atol=1e-7)
+    quads = pv.Plane(i_resolution=3, j_resolution=2)                     # quads, triangulated on the way in
+    assert len(from_object(quads).faces) == 12
+    assert a.gbuffer.mask.sum() > 500
+
+
+def test_to_pyvista_carries_per_vertex_and_per_face_scalars():
+    import meshshade
+
+    r = render(RenderRequest(shape="sphere", facets=8, normals="area", size=SIZE, modes=("flat", "phong")))
+    poly = meshshade.to_pyvista(r)
+    assert poly.n_cells == len(r.shaded_mesh.faces)
+    assert "normal_error_deg" in poly.point_data and poly.point_data["normal_error_deg"].max() > 0
+    err = poly.cell_data["phong_mean_abs_error"]
+    assert np.all(np.isfinite(err)) and err.max() > 0
+
+
+def test_reference_kinds_are_recorded(files, tmp_path):
+    from meshshade.output import write_outputs
+
+    fine = tmp_path / "fine.ply"
+    trimesh.creation.icosphere(4).export(fine)
+    r = render(RenderRequest(mesh=files["ply"], reference=fine, size=SIZE, modes=("phong", "gouraud")))
+    doc = write_outputs(r, tmp_path / "a")
+    assert doc["reference"]["kind"] == "mesh" and doc["reference"]["triangles"] == 20 * 4 ** 4
+    # the icosphere's Phong is close to the finer icosphere's
+    assert r.scores["phong"].psnr_surface > r.scores["gouraud"].psnr_surface > 25
+    r = render(RenderRequest(mesh=files["ply"], size=SIZE, modes=("phong",)))
+    doc = write_outputs(r, tmp_path / "b")
+    assert doc["reference"]["kind"] == "loop-subdivision" and doc["reference"]["iterations"] == 2
+
+
+def test_crosscheck_against_vtk_on_a_pyvista_example_mesh():
+    from pyvista import examples
+
+    from meshshade.crosscheck import crosscheck
+
+    out = crosscheck(RenderRequest(mesh=examples.load_nut(), size=(160, 120)))
+    for mode in ("flat", "phong"):
+        assert out[mode]["mean_abs_255"] < 1.0, out
+
+
+def test_crosscheck_perspective_procedural():
+    from meshshade.crosscheck import crosscheck
+
+    out = crosscheck(RenderRequest(shape="sphere", facets=12, size=(96, 128), projection="perspective"))
+    assert out["flat"]["mean_abs_255"] < 1.0 and out["phong"]["mean_abs_255"] < 1.0
+
+
+def test_viewer_screenshot_is_not_blank(tmp_path):
+    from PIL import Image
+
+    png = tmp_path / "view.png"
+    r = CliRunner().invoke(main, ["view", "cylinder", "--normals", "--screenshot", str(png)])
+    assert r.exit_code == 0, r.output
+    img = np.asarray(Image.open(png).convert("L"), dtype=float)
+    assert img.std() > 5 and len(np.unique(img)) > 20
