@@ -196,11 +196,15 @@ def _int_list(name: str, text: str) -> tuple[int, ...]:
 
 
 @main.command()
-@click.argument("shape", metavar="SHAPE", type=click.Choice(SHAPES))
+@click.argument("shape", metavar="SHAPE|PATH")
 @click.option("--facets", default="4,8,16,32,64,128", show_default=True, help="Comma-separated facet counts.")
+@click.option("--decimate", default=None, metavar="LIST",
+              help="For a mesh file: comma-separated fractions of triangles kept, e.g. 0.5,0.25,0.125; "
+                   "each level is scored against the full-resolution mesh.")
 @click.option("--modes", default="all", show_default=True, help="Comma-separated shading modes, or 'all'.")
-@click.option("--normals", default="analytic", show_default=True,
-              help=f"Comma-separated vertex-normal kinds: {', '.join(NORMALS)}.")
+@click.option("--normals", default=None,
+              help=f"Comma-separated vertex-normal kinds: {', '.join(NORMALS)} (default: analytic for a shape, "
+                   "file for a mesh).")
 @click.option("--size", "sizes", multiple=True, default=("512",), show_default=True,
               help="Image size W or WxH; repeat for several.")
 @click.option("--light", "lights", type=VEC3, multiple=True, help="Direction toward a light; repeat for several.")
@@ -212,8 +216,9 @@ def _int_list(name: str, text: str) -> tuple[int, ...]:
 @click.option("--targets", default="30,40,50", show_default=True,
               help="Surface-PSNR targets (dB) for the report's 'cheapest way to reach' answers.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output directory.")
-def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets, out_dir):
-    """Sweep SHAPE over facet counts, normals, lights and sizes; results go to OUT/results.sqlite."""
+def sweep(shape, facets, decimate, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets, out_dir):
+    """Sweep SHAPE over facet counts (or a mesh file at PATH over --decimate levels), normals, lights
+    and sizes; results go to OUT/results.sqlite, the report to OUT/report.html."""
     from meshshade.pipeline import DEFAULT_LIGHT
     from meshshade.sweeps import SweepSpec, hemisphere_lights
     from meshshade.sweeps import sweep as run_sweep
@@ -222,7 +227,12 @@ def sweep(shape, facets, modes, normals, sizes, lights, n_lights, repeats, n_job
         if n_jobs is not None and n_jobs < 1:
             raise ValueError(f"--jobs must be at least 1, got {n_jobs}")
         light_list = tuple(lights) + (hemisphere_lights(n_lights) if n_lights else ())
-        spec = SweepSpec(shape=shape, facets=_int_list("--facets", facets), modes=modes,
+        shape, mesh_path = _source(shape)
+        if mesh_path is None and decimate is not None:
+            raise ValueError("--decimate applies to a mesh file; a procedural shape sweeps --facets")
+        normals = normals or ("analytic" if mesh_path is None else "file")
+        spec = SweepSpec(shape=shape, facets=_int_list("--facets", facets), modes=modes, mesh=mesh_path,
+                         decimate=_float_list("--decimate", decimate) if decimate else (),
                          normals=tuple(n.strip() for n in normals.split(",") if n.strip()),
                          lights=light_list or (DEFAULT_LIGHT,), sizes=tuple(_size(s) for s in sizes),
                          repeats=repeats)

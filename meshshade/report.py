@@ -15,7 +15,7 @@ import io
 import json
 import math
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -143,7 +143,12 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
     con_meta = _sweep_meta(db)
-    shape = rows[0].shape
+    decimation = rows[0].decimate is not None
+    if decimation:
+        # a level-of-detail sweep: its x-axis is the triangle count, not the facet count
+        rows = [replace(r, facets=r.triangles) for r in rows]
+    axis = "triangles" if decimation else "facets"
+    shape = rows[0].shape if not decimation else f"mesh {Path(con_meta.get('mesh') or '').name}"
     modes = list(dict.fromkeys(r.mode for r in rows))
     facets = sorted({r.facets for r in rows})
     size0 = (rows[0].width, rows[0].height)
@@ -175,13 +180,13 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
         ax2.plot(fs, [agg[m, f]["ssim"] for f in fs], "--", color=line.get_color(), alpha=0.7)
     for ax, lab in ((ax1, "PSNR (dB)"), (ax2, "SSIM")):
         ax.set_xscale("log", base=2)
-        ax.set_xlabel("facets")
+        ax.set_xlabel(axis)
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
     ax1.legend(fontsize=7, ncol=2)
     ax1.set_title(f"{shape}: error against tessellation (solid: surface mask, dashed: full frame)", fontsize=9)
     uri = _save(fig, figdir, "psnr_ssim_vs_facets")
-    sections.append(("Error against facet count", f'<img alt="PSNR and SSIM against facets" src="{uri}">',
+    sections.append((f"Error against {axis}", f'<img alt="PSNR and SSIM against {axis}" src="{uri}">',
                      "Solid lines score the pixels both the mesh and the true surface cover; dashed lines "
                      "score the full frame, where the silhouette (the polygon's outline is not the curve's) "
                      "caps every mode near +6 dB per doubling." + (f" Scores are averaged over {n_lights} "
@@ -191,16 +196,17 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
     for m in modes:
         fs = [f for f in facets if (m, f) in agg]
         # the orders are asymptotic: fit from 16 facets up when three or more counts are there
-        if len([f for f in fs if f >= 16]) >= 3:
+        if not decimation and len([f for f in fs if f >= 16]) >= 3:
             fs = [f for f in fs if f >= 16]
         fit = fit_slopes(fs, [agg[m, f]["psnr_surface"] for f in fs])
-        t2d, t3d = THEORY.get(m, (None, None))
+        # the orders in NUMERICS.md are per doubling of the facet count, not of the triangle count
+        t2d, t3d = THEORY.get(m, (None, None)) if not decimation else (None, None)
         fmt = lambda v, s="{:.2f}": "-" if v is None else s.format(v)  # noqa: E731
         trs.append(f"<tr><td>{m}</td><td>{fmt(fit['db_per_doubling'])}</td><td>{fmt(fit['order'])}</td>"
                    f"<td>{fit['range'][0] if fit['range'] else '-'}&ndash;{fit['range'][1] if fit['range'] else '-'}"
                    f"</td><td>{fmt(t2d, '{:.1f}')}</td><td>{fmt(t3d, '{:.1f}')}</td></tr>")
     sections.append(("Convergence order", "<table><tr><th>mode</th><th>dB per doubling</th><th>order in h</th>"
-                     "<th>fit range (facets)</th><th>2D theory</th><th>3D sphere, NUMERICS.md</th></tr>"
+                     f"<th>fit range ({axis})</th><th>2D theory</th><th>3D sphere, NUMERICS.md</th></tr>"
                      + "".join(trs) + "</table>",
                      "The slope of surface PSNR against log2(facets), fitted from 16 facets up when the sweep "
                      "has three such counts, and the power of the facet size h it implies (6.02 dB per order). Gouraud converges more slowly where the shadow boundary "
@@ -261,7 +267,7 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
                      "|N&middot;L| &lt; 0.1 on the true surface, where clipping makes Gouraud kink. Silhouette "
                      "band: within 3 pixels of the shared mask's edge, where every mode's error is O(h)."))
     # 6. contact sheet
-    sections.append(("Contact sheet", _contact_sheet(rows, modes, facets, contact_facets, figdir),
+    sections.append(("Contact sheet", _contact_sheet(rows, modes, facets, contact_facets, figdir, con_meta),
                      "Each mode's image and its error image (one shared scale per facet count) at three "
                      "facet counts, re-rendered from the sweep's parameters."))
     # 7. all results, machine and software
@@ -291,14 +297,15 @@ def _sweep_meta(db) -> dict:
 
     con = sqlite3.connect(db)
     try:
-        n_jobs, workers, repeats = con.execute("SELECT count(*), max(workers), max(repeats) FROM jobs").fetchone()
+        n_jobs, workers, repeats, mesh = con.execute(
+            "SELECT count(*), max(workers), max(repeats), max(mesh) FROM jobs").fetchone()
         lights = [json.loads(x) for (x,) in con.execute("SELECT DISTINCT light FROM jobs ORDER BY light_index")]
-        return {"jobs": n_jobs, "max_workers": workers, "repeats": repeats, "lights": lights}
+        return {"jobs": n_jobs, "max_workers": workers, "repeats": repeats, "lights": lights, "mesh": mesh}
     finally:
         con.close()
 
 
-def _contact_sheet(rows, modes, facets, contact_facets, figdir) -> str:
+def _contact_sheet(rows, modes, facets, contact_facets, figdir, meta=None) -> str:
     from matplotlib.colors import PowerNorm
 
     from .output import srgb_encode
@@ -311,8 +318,17 @@ def _contact_sheet(rows, modes, facets, contact_facets, figdir) -> str:
     fig = _figure(1.9 * (len(modes) + 1), 1.9 * 2 * len(chosen))
     n_cols = len(modes) + 1
     for i, f in enumerate(chosen):
-        res = render(RenderRequest(shape=r0.shape, facets=f, size=(min(r0.width, 192), min(r0.height, 192)),
-                                   modes=tuple(modes), normals=r0.normals, light=light))
+        size = (min(r0.width, 192), min(r0.height, 192))
+        if r0.decimate is not None:
+            from .sweeps import decimated
+
+            level = next(r for r in rows if r.facets == f)
+            res = render(RenderRequest(mesh=decimated(meta["mesh"], level.decimate), reference=meta["mesh"],
+                                       size=size, modes=tuple(modes), light=light,
+                                       normals=None if r0.normals == "file" else r0.normals))
+        else:
+            res = render(RenderRequest(shape=r0.shape, facets=f, size=size, modes=tuple(modes), normals=r0.normals,
+                                       light=light))
         errs = {m: np.abs(res.modes[m].image - res.reference.image) for m in modes}
         vmax = max(float(e[res.surface_mask].max()) if res.surface_mask.any() else 0 for e in errs.values()) or 1e-12
         for j, m in enumerate(modes + ["reference"]):
@@ -320,7 +336,7 @@ def _contact_sheet(rows, modes, facets, contact_facets, figdir) -> str:
             img = res.reference.image if m == "reference" else res.modes[m].image
             ax.imshow(srgb_encode(img), cmap="gray", vmin=0, vmax=255)
             ax.set_axis_off()
-            ax.set_title(f"{m}, {f} facets", fontsize=6)
+            ax.set_title(f"{m}, {f} {'triangles' if r0.decimate is not None else 'facets'}", fontsize=6)
             if m == "reference":
                 continue
             ax = fig.add_subplot(2 * len(chosen), n_cols, (2 * i + 1) * n_cols + j + 1)

@@ -40,6 +40,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     shape TEXT NOT NULL, params TEXT NOT NULL, facets INTEGER NOT NULL, normals TEXT NOT NULL,
     light TEXT NOT NULL, light_index INTEGER NOT NULL, width INTEGER NOT NULL, height INTEGER NOT NULL,
     modes TEXT NOT NULL, triangles INTEGER NOT NULL, repeats INTEGER NOT NULL, workers INTEGER NOT NULL,
+    mesh TEXT, decimate REAL,
     rasterize_ms REAL NOT NULL, stage_ms TEXT NOT NULL, normals_error TEXT, finished_at REAL NOT NULL
 );
 CREATE TABLE IF NOT EXISTS results (
@@ -66,12 +67,15 @@ class Job:
     size: tuple
     modes: tuple
     repeats: int
+    mesh: str | None = None
+    decimate: float | None = None
 
     @property
     def key(self) -> str:
         """Stable identity of the job's parameters (not of its timing settings)."""
         ident = json.dumps([self.shape, self.params, self.facets, self.normals,
-                            [round(x, 12) for x in self.light], list(self.size), list(self.modes)])
+                            [round(x, 12) for x in self.light], list(self.size), list(self.modes),
+                            self.mesh, self.decimate])
         return hashlib.sha256(ident.encode()).hexdigest()[:20]
 
 
@@ -89,6 +93,10 @@ class SweepSpec:
     sizes : tuple of (W, H)
     params : dict, surface parameters
     repeats : int, timed frames per job (median), after one warm-up
+    mesh : path of a real mesh, optional; then ``decimate`` replaces ``facets``
+    decimate : tuple of float in (0, 1], the fraction of triangles kept at each level of
+        detail (pyvista/VTK quadric decimation, ``target_reduction = 1 - value``); every
+        level is scored against the full-resolution mesh
     """
 
     shape: str
@@ -99,12 +107,22 @@ class SweepSpec:
     sizes: tuple = ((512, 512),)
     params: dict = field(default_factory=dict)
     repeats: int = 5
+    mesh: str | None = None
+    decimate: tuple = ()
 
     def __post_init__(self):
         from .pipeline import NORMAL_KINDS, _unit_light
         from .shading import resolve_modes
 
-        if not self.facets:
+        if self.mesh is not None:
+            if not self.decimate:
+                raise ValueError("a sweep over a mesh file needs --decimate fractions, e.g. 0.5,0.25,0.125")
+            bad = [d for d in self.decimate if not (0 < d <= 1)]
+            if bad:
+                raise ValueError(f"--decimate fractions must lie in (0, 1] (the share of triangles kept), got {bad}")
+            if "analytic" in self.normals:
+                raise ValueError("--normals analytic needs an analytic surface; a mesh file has none")
+        elif not self.facets:
             raise ValueError("a sweep needs at least one facet count")
         object.__setattr__(self, "modes", resolve_modes(self.modes))
         for n in self.normals:
@@ -131,13 +149,35 @@ def jobs_of(spec: SweepSpec) -> list[Job]:
     """All jobs of a sweep, in a deterministic order."""
     params = tuple(sorted(spec.params.items()))
     out = []
+    levels = [(None, d) for d in spec.decimate] if spec.mesh is not None else [(f, None) for f in spec.facets]
     for size in spec.sizes:
         for normals in spec.normals:
             for li, light in enumerate(spec.lights):
-                for facets in spec.facets:
-                    out.append(Job(spec.shape, params, int(facets), normals, tuple(light), li, tuple(size),
-                                   tuple(spec.modes), spec.repeats))
+                for facets, dec in levels:
+                    out.append(Job(spec.shape, params, int(facets) if facets is not None else 0, normals,
+                                   tuple(light), li, tuple(size), tuple(spec.modes), spec.repeats,
+                                   mesh=spec.mesh, decimate=dec))
     return out
+
+
+def decimated(path, keep: float):
+    """The mesh at ``path`` with about ``keep`` of its triangles (pyvista quadric decimation).
+
+    Returns a ``trimesh.Trimesh``: a decimated level has no normals (it gets estimated
+    ones); ``keep = 1`` returns the mesh itself, with the file's normals.
+    """
+    import pyvista as pv
+    import trimesh
+
+    from .loading import load_mesh
+
+    lm = load_mesh(path)
+    if keep >= 1.0:                                  # the full-resolution level keeps the file's normals
+        return trimesh.Trimesh(lm.vertices, lm.faces, vertex_normals=lm.normals, process=False)
+    poly = pv.PolyData(lm.vertices, np.hstack([np.full((len(lm.faces), 1), 3), lm.faces]).ravel())
+    dec = poly.decimate(1.0 - keep)
+    faces = dec.faces.reshape(-1, 4)[:, 1:]
+    return trimesh.Trimesh(np.asarray(dec.points, dtype=np.float64), faces, process=False)
 
 
 @dataclass(frozen=True)
@@ -165,6 +205,7 @@ class ResultRow:
     shade_ms: float
     standalone_ms: float
     workers: int
+    decimate: float | None
     region_rms: dict | None
 
 
@@ -195,21 +236,26 @@ def _region_rms(res) -> dict:
 
 def run_job(job: Job, workers: int = 1) -> dict:
     """Render one job with scores, then time it warm; returns the rows to store."""
-    from .kernels import normalize
-    from .mesh import Mesh
     from .pipeline import RenderRequest, _Clock, render, shade_mesh
 
-    req = RenderRequest(shape=job.shape, params=dict(job.params), facets=job.facets, modes=job.modes,
-                        normals=job.normals, size=job.size, light=job.light)
+    if job.mesh is not None:
+        # a level of detail, scored against the full-resolution mesh
+        # "file": the file's normals where the level has them (decimated levels have none,
+        # so they get angle-weighted estimates)
+        req = RenderRequest(mesh=decimated(job.mesh, job.decimate), reference=job.mesh, modes=job.modes,
+                            normals=None if job.normals == "file" else job.normals, size=job.size,
+                            light=job.light)
+    else:
+        req = RenderRequest(shape=job.shape, params=dict(job.params), facets=job.facets, modes=job.modes,
+                            normals=job.normals, size=job.size, light=job.light)
     res = render(req)
-    mesh = Mesh(np.asarray(res.mesh.vertices, dtype=np.float64), np.asarray(res.mesh.faces, dtype=np.intp),
-                normalize(np.asarray(res.mesh.vertex_normals) if job.normals == "analytic" else
-                          _estimated(res, job.normals))[0])
+    mesh = res.shaded_mesh
     raster, shade = [], {m: [] for m in job.modes}
     stage_ms: dict[str, list] = {}
     for i in range(job.repeats + 1):                 # one warm-up, then the timed frames
         clock = _Clock()
-        out = shade_mesh(mesh, res.camera, job.light, job.modes, may_cull=req.surface().closed, clock=clock)
+        out = shade_mesh(mesh, res.camera, job.light, job.modes,
+                         may_cull=True if job.mesh is not None else req.surface().closed, clock=clock)
         if i == 0:
             continue
         raster.append(clock.times["rasterize"])
@@ -229,15 +275,9 @@ def run_job(job: Job, workers: int = 1) -> dict:
                      "normal_error_mean": ne_.get("mean"), "normal_error_max": ne_.get("max"),
                      "surface_pixels": sc.surface_pixels, "shade_ms": s_ms, "standalone_ms": r_ms + s_ms,
                      "region_rms": regions.get(m)})
-    return {"key": job.key, "job": job, "triangles": int(len(res.mesh.faces)), "workers": workers,
+    return {"key": job.key, "job": job, "triangles": int(len(mesh.faces)), "workers": workers,
             "rasterize_ms": r_ms, "stage_ms": {k: float(np.median(v)) * 1e3 for k, v in stage_ms.items()},
             "normals_error": res.normals_error_deg, "rows": rows}
-
-
-def _estimated(res, kind):
-    from .normals import estimate_vertex_normals
-
-    return estimate_vertex_normals(res.mesh.vertices, res.mesh.faces, kind)[0]
 
 
 def _json_num(v):
@@ -259,10 +299,10 @@ def _connect(path: Path) -> sqlite3.Connection:
 def _store(con: sqlite3.Connection, out: dict) -> None:
     job: Job = out["job"]
     with con:                                  # one transaction per job
-        con.execute("INSERT OR REPLACE INTO jobs VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+        con.execute("INSERT OR REPLACE INTO jobs VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (out["key"], job.shape, json.dumps(dict(job.params)), job.facets, job.normals,
                      json.dumps(list(job.light)), job.light_index, job.size[0], job.size[1], json.dumps(job.modes),
-                     out["triangles"], job.repeats, out["workers"], out["rasterize_ms"],
+                     out["triangles"], job.repeats, out["workers"], job.mesh, job.decimate, out["rasterize_ms"],
                      json.dumps(out["stage_ms"]), json.dumps(out["normals_error"]), time.time()))
         for r in out["rows"]:
             con.execute("INSERT OR REPLACE INTO results VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
@@ -353,9 +393,9 @@ def read_results(db) -> list[ResultRow]:
         cur = con.execute(
             "SELECT j.key, j.shape, j.facets, j.triangles, j.normals, j.light_index, j.light, j.width, j.height,"
             " r.mode, r.psnr, r.ssim, r.psnr_surface, r.ssim_surface, r.max_abs_error, r.normal_error_mean,"
-            " r.normal_error_max, j.rasterize_ms, r.shade_ms, r.standalone_ms, j.workers, r.region_rms"
+            " r.normal_error_max, j.rasterize_ms, r.shade_ms, r.standalone_ms, j.workers, j.decimate, r.region_rms"
             " FROM jobs j JOIN results r ON r.key = j.key"
-            " ORDER BY j.width, j.height, j.normals, j.light_index, r.mode, j.facets")
+            " ORDER BY j.width, j.height, j.normals, j.light_index, r.mode, j.facets, j.triangles")
         rows = []
         for rec in cur:
             rec = list(rec)

@@ -1,17 +1,14 @@
 """Real meshes: formats, normals (file, estimated, creases), bad files, library objects,
 references, and the cross-check against VTK."""
 
-import json
-import math
-import os
 
 import numpy as np
 import pytest
 import trimesh
 from click.testing import CliRunner
 
-from assets_gen import Cylinder, Sphere
-from meshshade.loading import MeshLoadError, from_object, load_mesh
+from assets_gen import Cylinder
+from meshshade.loading import from_object, load_mesh
 from meshshade.pipeline import RenderRequest, render
 from meshshade_cli.main import main
 

@@ -121,3 +121,25 @@ def test_convergence_slopes_fall_in_the_measured_bands(shape, tmp_path):
                for f in facets]
         slope = np.polyfit(np.log2(facets), -10 * np.log10(mse), 1)[0]
         assert abs(slope - centre) <= tol, (shape, mode, slope)
+
+
+def test_decimation_sweep_of_a_real_mesh(tmp_path):
+    from pyvista import examples
+
+    from meshshade.report import write_report
+
+    path = tmp_path / "nut.ply"
+    examples.load_nut().save(path)
+    spec = SweepSpec(shape="mesh", facets=(), mesh=str(path), decimate=(1.0, 0.5, 0.25), normals=("file",),
+                     modes=("flat", "phong"), sizes=((96, 80),), repeats=1)
+    rows = sweep(spec, tmp_path / "out", jobs=1, progress=False)
+    tris = {r.decimate: r.triangles for r in rows}
+    assert tris[1.0] == 1046 and tris[1.0] > tris[0.5] > tris[0.25]
+    assert abs(tris[0.5] - 523) < 30                                   # target_reduction = 1 - 0.5
+    full = [r for r in rows if r.decimate == 1.0 and r.mode == "phong"][0]
+    # the reference is the full mesh itself: equal up to the rounding of re-normalised normals
+    assert full.psnr_surface > 250
+    coarse = [r for r in rows if r.decimate == 0.25 and r.mode == "phong"][0]
+    assert 10 < coarse.psnr_surface < full.psnr_surface
+    page = write_report(tmp_path / "out").read_text()
+    assert "Error against triangles" in page
