@@ -93,7 +93,8 @@ class SweepSpec:
     sizes : tuple of (W, H)
     params : dict, surface parameters
     repeats : int, timed frames per job (median), after one warm-up
-    mesh : path of a real mesh, optional; then ``decimate`` replaces ``facets``
+    mesh : a real mesh (path, trimesh.Trimesh or pyvista.PolyData), optional; then
+        ``decimate`` replaces ``facets``
     decimate : tuple of float in (0, 1], the fraction of triangles kept at each level of
         detail (pyvista/VTK quadric decimation, ``target_reduction = 1 - value``); every
         level is scored against the full-resolution mesh
@@ -349,6 +350,22 @@ def sweep(spec: SweepSpec, out_dir, jobs: int | None = None, progress: bool = Tr
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if spec.mesh is not None and not isinstance(spec.mesh, (str, os.PathLike)):
+        # a trimesh.Trimesh or pyvista.PolyData: stored beside the results, so jobs name a file
+        from dataclasses import replace
+
+        from .loading import from_object
+        from .output import _atomic
+
+        lm = from_object(spec.mesh)
+        import trimesh
+
+        src = out / "source_mesh.ply"
+        with _atomic(src) as tmp:
+            tmp.write_bytes(trimesh.exchange.ply.export_ply(
+                trimesh.Trimesh(lm.vertices, lm.faces, vertex_normals=lm.normals, process=False),
+                vertex_normal=lm.normals is not None))
+        spec = replace(spec, mesh=str(src))
     db = out / "results.sqlite"
     con = _connect(db)
     all_jobs = jobs_of(spec)

@@ -143,3 +143,8 @@ def test_decimation_sweep_of_a_real_mesh(tmp_path):
     assert 10 < coarse.psnr_surface < full.psnr_surface
     page = write_report(tmp_path / "out").read_text()
     assert "Error against triangles" in page
+    # the library takes the PolyData itself as well as a path
+    from dataclasses import replace
+
+    again = sweep(replace(spec, mesh=examples.load_nut(), decimate=(0.5,)), tmp_path / "obj", jobs=1, progress=False)
+    assert abs(again[0].triangles - tris[0.5]) <= 2
