@@ -306,6 +306,24 @@ def view(shape, facets, show_normals, screenshot):
         _log(f"wrote {screenshot}")
 
 
+@main.command()
+@click.argument("shape", required=False, type=click.Choice(["cylinder", "sine"]))
+@click.option("--facets", default=None, help="Comma-separated facet counts (default: the article's; the "
+              "cylinder's are counted around the full circumference, so 8,16,100 is 4, 8 and 50 on the visible half).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="out/profile", show_default=True)
+def profile(shape, facets, out_dir):
+    """Reproduce the article's 2D analysis (Figures 1-10) from real renders: profiles, implied
+    surfaces (two shape-from-shading marches), the normal's length and equal-angle interpolation."""
+    from meshshade.profile import write_profiles
+
+    try:
+        counts = _int_list("--facets", facets) if facets else None
+        out = write_profiles(out_dir, facets=counts, shapes=(shape,) if shape else ("cylinder", "sine"))
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    _log(f"wrote {len(out['files'])} files to {out_dir}/ (open profile.html)")
+
+
 def _float_list(name: str, text: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(p) for p in text.split(",") if p.strip())

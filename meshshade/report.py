@@ -162,7 +162,8 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
                      "psnr": _mean_psnr([r.psnr for r in rs]),
                      "ssim_surface": float(np.mean([r.ssim_surface for r in rs if r.ssim_surface is not None]))
                      if any(r.ssim_surface is not None for r in rs) else math.nan,
-                     "ssim": float(np.mean([r.ssim for r in rs])),
+                     "ssim": float(np.mean([r.ssim for r in rs if r.ssim is not None]))
+                     if any(r.ssim is not None for r in rs) else math.nan,
                      "standalone_ms": float(np.median([r.standalone_ms for r in rs])),
                      "shade_ms": float(np.median([r.shade_ms for r in rs])),
                      "rasterize_ms": float(np.median([r.rasterize_ms for r in rs])),

@@ -43,11 +43,11 @@ class Scores:
     """Scores of one mode. PSNR in dB (``inf`` for identical images).
 
     Surface scores are None when the surface mask (or its eroded interior,
-    for SSIM) is empty.
+    for SSIM) is empty; SSIM is None for images smaller than its 11 x 11 window.
     """
 
     psnr: float
-    ssim: float
+    ssim: float | None
     psnr_surface: float | None
     ssim_surface: float | None
     max_abs_error: float | None
@@ -86,8 +86,13 @@ def score(image: np.ndarray, reference: np.ndarray, surface_mask: np.ndarray, *,
 
     diff = image - reference
     full_psnr = psnr(float(np.mean(diff * diff)), data_range)
-    ssim_full, smap = structural_similarity(reference, image, data_range=data_range, gaussian_weights=True,
-                                            sigma=SSIM_SIGMA, use_sample_covariance=False, full=True)
+    r = ssim_radius()
+    if min(image.shape) >= 2 * r + 1:
+        ssim_full, smap = structural_similarity(reference, image, data_range=data_range, gaussian_weights=True,
+                                                sigma=SSIM_SIGMA, use_sample_covariance=False, full=True)
+        ssim_full = float(ssim_full)
+    else:                                        # smaller than one SSIM window: undefined, not guessed
+        ssim_full, smap = None, None
     n_surf = int(surface_mask.sum())
     if n_surf:
         d = diff[surface_mask]
@@ -95,12 +100,11 @@ def score(image: np.ndarray, reference: np.ndarray, surface_mask: np.ndarray, *,
         max_err = float(np.max(np.abs(d)))
     else:
         surf_psnr, max_err = None, None      # undefined, written as null (never NaN)
-    r = ssim_radius()
     inner = binary_erosion(surface_mask, structure=np.ones((2 * r + 1, 2 * r + 1), bool), border_value=0)
-    surf_ssim = float(np.mean(smap[inner])) if inner.any() else None
+    surf_ssim = float(np.mean(smap[inner])) if smap is not None and inner.any() else None
     nerr = None
     if normal is not None and true_normal is not None and n_surf:
         ang = np.degrees(angle_between(normal[surface_mask], true_normal[surface_mask]))
         nerr = {"mean": float(ang.mean()), "max": float(ang.max())}
-    return Scores(psnr=full_psnr, ssim=float(ssim_full), psnr_surface=surf_psnr, ssim_surface=surf_ssim,
+    return Scores(psnr=full_psnr, ssim=ssim_full, psnr_surface=surf_psnr, ssim_surface=surf_ssim,
                   max_abs_error=max_err, normal_error_deg=nerr, surface_pixels=n_surf)

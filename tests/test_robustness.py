@@ -295,3 +295,9 @@ def test_rerender_replaces_only_its_own_files(tmp_path):
     assert (tmp_path / "phong.exr").exists()            # never deleted ...
     assert "phong.exr" not in doc["files"]               # ... but not in this run's manifest
     assert "gouraud.exr" in doc["files"]
+
+
+def test_images_smaller_than_the_ssim_window_score_without_ssim():
+    r = render(RenderRequest(shape="sphere", facets=8, size=(9, 6), modes=("phong",)))
+    sc = r.scores["phong"]
+    assert sc.ssim is None and sc.ssim_surface is None and math.isfinite(sc.psnr_surface)

@@ -1,0 +1,103 @@
+"""The article's 2D analysis: Duff on real profiles, both shape-from-shading marches,
+and the figures of `meshshade profile`."""
+
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from meshshade.profile import LIGHT_2D, march_article, march_robust, take_profile
+from meshshade.profile_figures import implied_curves
+from meshshade_cli.main import main
+
+
+@pytest.mark.parametrize("shape,facets", [("cylinder", 8), ("cylinder", 16), ("cylinder", 100), ("sine", 4),
+                                          ("sine", 8), ("sine", 50), ("sine", 2)])
+def test_duff_identity_on_profiles(shape, facets):
+    p = take_profile(shape, facets)
+    ig, ip, s = p.intensity["gouraud-signed"], p.intensity["phong"], p.lerp_length
+    pos = ig > 0
+    assert pos.sum() > 100
+    np.testing.assert_allclose(ip[pos] * s[pos], ig[pos], atol=1e-12, rtol=0)
+
+
+def _circle(n, r=1.0):
+    x = -r + (np.arange(n) + 0.5) * 2 * r / n
+    z = np.sqrt(r * r - x * x)
+    normals = np.stack([x, z], 1) / r
+    return x, z, normals, np.maximum(normals @ LIGHT_2D, 0.0)
+
+
+def test_robust_march_recovers_a_circle_to_rounding():
+    x, z, normals, i = _circle(1024)
+    k = int(np.searchsorted(x, -0.3))
+    zr, _, flags = march_robust(x, i, k, normals[k], z[k])
+    lit = (flags == 0) & (i > 0)
+    assert lit.sum() > 800 and not lit[x > 1 / math.sqrt(2) + 1e-3].any()   # shadow for x > r / sqrt 2
+    assert np.max(np.abs(zr - z)[lit]) < 1e-9
+
+
+def _lit_run(flags, k):
+    """Samples of the unflagged run containing the start k."""
+    a = k
+    while a > 0 and flags[a - 1] == 0:
+        a -= 1
+    b = k
+    while b + 1 < len(flags) and flags[b + 1] == 0:
+        b += 1
+    return slice(a, b + 1)
+
+
+def test_robust_march_on_a_sine_is_second_order():
+    errs = []
+    for n in (512, 1024):
+        x = -1 + (np.arange(n) + 0.5) * 2 / n
+        a, k2 = 0.5, math.pi
+        z = a * np.sin(k2 * (x + 1))
+        slope = a * k2 * np.cos(k2 * (x + 1))
+        normals = np.stack([-slope, np.ones(n)], 1) / np.sqrt(1 + slope ** 2)[:, None]
+        i = np.maximum(normals @ LIGHT_2D, 0.0)
+        k = int(np.searchsorted(x, 0.4))
+        zr, _, flags = march_robust(x, i, k, normals[k], z[k])
+        run = _lit_run(flags, k)
+        errs.append(np.max(np.abs(zr - z)[run]))
+    assert 3.0 < errs[0] / errs[1] < 5.0, errs                          # O(dx^2)
+
+
+def test_article_march_takes_the_wrong_branch_past_the_highlight():
+    x, z, normals, i = _circle(1024)
+    za, _ = march_article(x, i, normals[0], z[0])
+    hi = int(np.argmax(i))                                             # I = 1 at x = -r / sqrt 2
+    assert i[hi] > 0.99999
+    before = np.max(np.abs(za - z)[:hi - 5])
+    after = np.max(np.abs(za - z)[hi + 50:hi + 300])
+    assert after > 10 * before and after > 0.2
+    zr, _, _ = march_robust(x, i, hi + 100, normals[hi + 100], z[hi + 100])
+    assert np.max(np.abs(zr - z)[hi + 50:hi + 300]) < 1e-9             # the robust one does not
+
+
+@pytest.mark.parametrize("shape,coarse,fine", [("cylinder", 8, 100), ("sine", 4, 50)])
+@pytest.mark.parametrize("mode", ["gouraud-signed", "phong"])
+def test_implied_curves_approach_the_true_curve(shape, coarse, fine, mode):
+    err = []
+    for f in (coarse, fine):
+        p = take_profile(shape, f, modes=(mode,))
+        cur = implied_curves(p, mode)
+        run = _lit_run(cur["flags"], cur["start"])
+        err.append(np.max(np.abs(cur["z_robust"] - p.z_true)[run]))
+    assert err[1] < err[0] / 5
+
+
+def test_profile_command_writes_every_figure(tmp_path):
+    r = CliRunner().invoke(main, ["profile", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    names = {p.name for p in tmp_path.iterdir()}
+    for stem in ("figure1_cylinder_gouraud_signed", "figure3_sine_gouraud_signed", "figure3b_sine_gouraud_clipping",
+                 "figure4_cylinder_phong", "figure5_sine_phong", "figure6_phong_vs_gouraud",
+                 "figure8_normal_length", "figure10_equal_angle", "implied_surface_error"):
+        assert {f"{stem}.png", f"{stem}.svg"} <= names, stem
+    page = (tmp_path / "profile.html").read_text()
+    assert "the caption is not" in page and "theta = pi" in page
+    header = (tmp_path / "profiles.csv").read_text().splitlines()[0]
+    assert header.startswith("shape,facets,x,z_true")
