@@ -112,7 +112,10 @@ def _source(text: str):
 
 
 @main.command()
-@click.argument("shape", metavar="SHAPE|PATH")
+@click.argument("shape", metavar="SHAPE|PATH", required=False)
+@click.option("--scene", "scene_file", type=click.Path(dir_okay=False), default=None,
+              help="A TOML scene (surface or mesh, camera, lights, material, render); flags given on the "
+                   "command line override it.")
 @click.option("--facets", type=int, default=None, help="Tessellation density (sphere: segments around; "
               "cylinder: facets around the circumference; sine: facets per period). Default per shape.")
 @click.option("--ico", is_flag=True, help="Icosphere instead of UV sphere; --facets is the subdivision level.")
@@ -143,15 +146,51 @@ def _source(text: str):
 @click.option("--max-memory", default=None, metavar="SIZE",
               help="Refuse renders estimated to need more than SIZE (e.g. 2G); default MemAvailable.")
 @click.option("--explain", is_flag=True, help="Print the stages that would run, and why; render nothing.")
-def render(shape, facets, ico, modes, normals, crease, reference, size, light, projection, eye, target, up, height,
-           fov_deg, no_scores, buffers, out_dir, as_json, max_memory, explain):
+@click.pass_context
+def render(click_ctx, shape, scene_file, facets, ico, modes, normals, crease, reference, size, light, projection,
+           eye, target, up, height, fov_deg, no_scores, buffers, out_dir, as_json, max_memory, explain):
     """Render SHAPE (sphere, cylinder, sine, sine2) or a mesh file at PATH in the chosen modes, and
     score each against the true surface (or, for a file, a finer reference)."""
-    import json
 
     from meshshade.budget import parse_bytes
-    from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest, plan
+    from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest
 
+    from click.core import ParameterSource
+
+    if shape is None and scene_file is None:
+        raise click.UsageError("give a SHAPE (sphere, cylinder, sine, sine2), a mesh PATH, or --scene FILE")
+    if scene_file is not None:
+        from meshshade.scene import load_scene
+
+        given = lambda name: click_ctx.get_parameter_source(name) == ParameterSource.COMMANDLINE  # noqa: E731
+        try:
+            ov = {}
+            if shape is not None:
+                sh, mp = _source(shape)
+                ov.update(shape=sh if mp is None else "sphere", mesh=mp)
+            for name, key, val in (("facets", "facets", facets), ("modes", "modes", modes),
+                                   ("normals", "normals", normals), ("projection", "projection", projection),
+                                   ("eye", "eye", eye), ("target", "target", target), ("up", "up", up),
+                                   ("height", "height", height), ("fov_deg", "fov_deg", fov_deg),
+                                   ("crease", "crease", crease), ("reference", "reference", reference)):
+                if given(name):
+                    ov[key] = val
+            if given("size"):
+                ov["size"] = _size(size)
+            if given("no_scores"):
+                ov["scores"] = not no_scores
+            if given("buffers"):
+                ov["buffers"] = buffers
+            if given("light"):
+                from meshshade.scene import DIRECTIONAL_DIFFUSE
+
+                ov["effects"] = DIRECTIONAL_DIFFUSE(light)
+                ov["light"] = light
+            req = load_scene(scene_file, ov)
+        except ValueError as exc:
+            raise click.UsageError(str(exc)) from None
+        out_dir = out_dir or f"out/{__import__('pathlib').Path(scene_file).stem}"
+        return _run_render(req, out_dir, as_json, explain)
     shape, mesh_path = _source(shape)
     default_out = f"out/{shape if mesh_path is None else __import__('pathlib').Path(mesh_path).stem}"
     out_dir = out_dir or default_out
@@ -162,6 +201,17 @@ def render(shape, facets, ico, modes, normals, crease, reference, size, light, p
                             normals=normals, size=_size(size), light=light or DEFAULT_LIGHT,
                             projection=projection, eye=eye, target=target, up=up, height=height,
                             fov_deg=fov_deg, scores=not no_scores, buffers=buffers, max_memory=limit)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    return _run_render(req, out_dir, as_json, explain)
+
+
+def _run_render(req, out_dir, as_json, explain):
+    import json
+
+    from meshshade.pipeline import plan
+
+    try:
         if explain:
             for st in plan(req):
                 click.echo(f"{st.name:<22} {st.reason}")

@@ -212,7 +212,8 @@ def metrics_document(result, files: list[str] | None = None, write_time: float |
             "facets": result.mesh.metadata.get("facets", req.facets), "triangles": int(len(result.mesh.faces)),
             "vertices": int(len(result.mesh.vertices)),
             "normals": result.diagnostics.get("normals_used", req.normals), "size": list(req.size),
-            "light": list(req.light), "kd": 1.0, "camera": cam.to_json(),
+            "light": list(req.light), "kd": req.effects.material.kd, "effects": req.effects.to_json(),
+            "camera": cam.to_json(),
         },
         "plan": plan,
         "reference": ({**(result.reference_info or {"kind": "analytic"}),
@@ -258,7 +259,7 @@ def write_outputs(result, out_dir, buffers: bool | None = None) -> dict:
     t0 = time.perf_counter()
     out = ensure_writable_dir(out_dir)
     files: list[str] = []
-    cover = result.gbuffer.mask
+    cover = result.coverage if result.coverage is not None else result.gbuffer.mask
     for name, res in result.modes.items():
         write_exr(out / f"{name}.exr", res.image, cover)
         write_png(out / f"{name}.png", res.image)
@@ -269,7 +270,7 @@ def write_outputs(result, out_dir, buffers: bool | None = None) -> dict:
         write_png(out / "reference.png", ref.image)
         files += ["reference.exr", "reference.png"]
         errors = {m: np.abs(r.image - ref.image) for m, r in result.modes.items()}
-        files += write_error_images(out, errors, result.surface_mask, cover ^ ref.mask)
+        files += write_error_images(out, errors, result.surface_mask, (cover > 0) ^ ref.mask)
     if buffers if buffers is not None else result.request.buffers:
         g = result.gbuffer
         arrays = {"face_id": g.face_id, "depth": g.depth, "mask": cover}

@@ -14,7 +14,7 @@ import math
 import os
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -81,6 +81,9 @@ class RenderRequest:
     max_memory : int, optional
         Refuse renders estimated to need more bytes than this (default:
         ``MemAvailable``). Checked before anything is allocated.
+    effects : meshshade.scene.Effects, optional
+        Lights, material and supersampling (from a scene file). Without it the
+        scene is one directional light toward ``light``, diffuse only.
     """
 
     shape: str = "sphere"
@@ -103,6 +106,7 @@ class RenderRequest:
     scores: bool = True
     buffers: bool = False
     max_memory: int | None = None
+    effects: object = None
 
     def __post_init__(self):
         from assets_gen import SHAPES
@@ -132,6 +136,14 @@ class RenderRequest:
             if self.mesh is None:
                 raise ValueError("--crease applies to mesh files; procedural shapes carry their own exact normals")
         object.__setattr__(self, "light", _unit_light(self.light))
+        from .scene import DIRECTIONAL_DIFFUSE
+
+        if self.effects is None:
+            object.__setattr__(self, "effects", DIRECTIONAL_DIFFUSE(self.light))
+        else:
+            first = self.effects.lights[0]
+            if first.type == "directional":
+                object.__setattr__(self, "light", _unit_light(first.to_light))
         if self.projection not in ("orthographic", "perspective"):
             raise ValueError(f"camera must be 'orthographic' or 'perspective', got {self.projection!r}")
         w, h = self.size
@@ -166,6 +178,42 @@ class Stage:
     reason: str
 
 
+#: The closed list of effect stages (README, "Scenes").
+EFFECT_STAGES = ("interpolate:position", "light-vectors", "light-vectors:vertex", "view-vectors", "diffuse",
+                 "ambient", "specular", "supersample")
+
+
+def _effect_stages(request) -> list:
+    fx = request.effects
+    gouraud = [m for m in request.modes if m.startswith("gouraud")]
+    pixel = [m for m in request.modes if not m.startswith("gouraud")]
+    spec = fx.material.specular is not None
+    out = []
+    if fx.samples_per_pixel > 1:
+        n = int(math.isqrt(fx.samples_per_pixel))
+        out.append(Stage("supersample", f"{n}x{n} ordered grid per pixel, box-filtered (the reference too)"))
+    if pixel and (fx.has_point or (spec and request.projection == "perspective")):
+        out.append(Stage("interpolate:position", "per-pixel positions for " + ", ".join(pixel) +
+                         (": point lights" if fx.has_point else ": perspective view vectors")))
+    if fx.has_point:
+        if pixel:
+            out.append(Stage("light-vectors", "a point light's direction varies per pixel (" + ", ".join(pixel) + ")"))
+        if gouraud:
+            out.append(Stage("light-vectors:vertex", "Gouraud lights the vertices, each with its own light vector"))
+    if spec:
+        out.append(Stage("view-vectors", "the specular term needs V (" +
+                         ("per pixel: perspective" if request.projection == "perspective" else "constant: orthographic")
+                         + ")"))
+    out.append(Stage("diffuse", f"{len(fx.lights)} light(s), kd = {fx.material.kd:g}"))
+    if fx.material.ambient > 0:
+        out.append(Stage("ambient", f"ambient = {fx.material.ambient:g}"))
+    if spec:
+        sp = fx.material.specular
+        out.append(Stage("specular", f"{'Phong illumination' if sp.model == 'phong' else 'Blinn-Phong'}, "
+                                     f"ks = {sp.ks:g}, exponent = {sp.exponent:g}"))
+    return out
+
+
 def _describe(obj) -> str:
     return str(obj) if isinstance(obj, (str, os.PathLike)) else type(obj).__name__
 
@@ -195,14 +243,20 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
     stages.append(Stage("rasterize", "every mode shades the G-buffer"))
     if request.projection == "perspective":
         stages.append(Stage("weights:perspective", "perspective camera: perspective-correct weights"))
-    for n in ("face-normals", "face-gram", "edge-angles", "vertex-light"):
+    why = {"vertex-light": "Gouraud's vertex intensities, for ",
+           "vertex-dot-light": "N.L at the vertices: Duff's numerator (Phong) and the slerp's edge ends, for "}
+    for n in ("face-normals", "face-gram", "edge-angles", "vertex-light", "vertex-dot-light"):
         if n in needs:
-            stages.append(Stage(n, "needed by " + ", ".join(needs[n])))
+            stages.append(Stage(n, why.get(n, "needed by ") + ", ".join(needs[n])))
+    fx = request.effects
+    if not fx.simple:
+        stages += _effect_stages(request)
     for m in request.modes:
         stages.append(Stage(f"shade:{m}", "requested mode"))
     per_pixel = [m for m in request.modes if MODES[m].per_pixel_normal]
-    if per_pixel and (request.scores or request.buffers):
-        why = "normal_error_deg" if request.scores else "the G-buffer file"
+    if per_pixel and (request.scores or request.buffers or not fx.simple):
+        why = ("normal_error_deg" if request.scores else "the G-buffer file") if fx.simple or request.scores \
+            else "the scene's effects"
         stages.append(Stage("interpolate:normal", f"{why} needs per-pixel normals of " + ", ".join(per_pixel)))
     if request.scores and request.mesh is not None:
         what = (f"the finer mesh {_describe(request.reference)}" if request.reference is not None
@@ -232,6 +286,9 @@ class RenderResult:
     normals_error_deg : dict or None, estimated vs analytic vertex normals.
     reference_info : dict, what the reference was (analytic, finer mesh, Loop subdivision).
     shaded_mesh : meshshade.mesh.Mesh, the geometry and vertex normals actually shaded.
+    coverage : (H, W) float64, the covered fraction of each pixel (0 or 1 without supersampling).
+        With supersampling the G-buffer is at the supersampled resolution and the images
+        and scores at the output resolution.
     time_s : dict stage -> seconds (``shade`` times are per mode in ``mode_time_s``).
     mode_time_s : dict mode -> seconds.
     diagnostics : dict
@@ -252,6 +309,7 @@ class RenderResult:
     diagnostics: dict
     reference_info: dict = field(default_factory=dict)
     shaded_mesh: object = None
+    coverage: object = None
 
 
 @dataclass(frozen=True)
@@ -289,7 +347,7 @@ class ShadedMesh:
 
 
 def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_normals: bool = False,
-               clock=None) -> ShadedMesh:
+               clock=None, effects=None) -> ShadedMesh:
     """Rasterize a triangle mesh once and shade it in every requested mode.
 
     The part of the pipeline shared by analytic shapes and any other mesh.
@@ -308,6 +366,9 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     want_normals : bool
         Also compute each mode's per-pixel normal.
     clock : optional timer used by ``render`` to time the stages.
+    effects : meshshade.scene.Effects, optional
+        Lights and material beyond the article's single directional diffuse light
+        (then ``light`` is ignored and the general lighting path runs).
 
     Raises
     ------
@@ -320,6 +381,8 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     modes = resolve_modes(modes)
     light = np.asarray(_unit_light(light))
     needs = set().union(*(MODES[m].needs for m in modes))
+    if effects is not None and not effects.simple:
+        needs |= {"face-normals"}
     proj = camera.project(mesh.vertices)
     if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
         raise ValueError(
@@ -344,12 +407,17 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
             with clock(stage):
                 getattr(mesh, table)
     with clock("vertex-light"):
-        vlight = mesh.vertex_normals @ light if "vertex-light" in needs else None
+        vlight = mesh.vertex_normals @ light if needs & {"vertex-light", "vertex-dot-light"} else None
     ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals)
     results, mode_times = {}, {}
     for m in modes:
         t0 = time.perf_counter()
-        results[m] = get_shader(m)(gbuf, ctx)
+        if effects is None or effects.simple:
+            results[m] = get_shader(m)(gbuf, ctx)
+        else:
+            from .lighting import shade_with_effects
+
+            results[m] = shade_with_effects(m, gbuf, ctx, effects, camera)
         mode_times[m] = time.perf_counter() - t0
         for k, v in results[m].diagnostics.items():
             diagnostics[f"{m}:{k}"] = v
@@ -392,34 +460,72 @@ def render(request: RenderRequest) -> RenderResult:
         src = _procedural_source(request, clock, diagnostics)
     else:
         src = _mesh_source(request, clock, diagnostics)
+    fx = request.effects
+    n_ss = int(math.isqrt(fx.samples_per_pixel))
+    w_px, h_px = request.size
     camera = frame_camera(src.center, src.radius, request.size, request.projection, eye=request.eye,
                           target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
+    # supersampling: the same view at n x n the resolution, box-filtered back; the
+    # reference uses exactly the same sample positions
+    render_camera = camera if n_ss == 1 else replace(camera, size=(w_px * n_ss, h_px * n_ss))
     shaded_mesh = Mesh(src.vertices, src.faces, normalize(src.normals)[0])
-    shaded = shade_mesh(shaded_mesh, camera, request.light, request.modes, may_cull=src.may_cull,
-                        want_normals=request.scores or request.buffers, clock=clock)
+    shaded = shade_mesh(shaded_mesh, render_camera, request.light, request.modes, may_cull=src.may_cull,
+                        want_normals=request.scores or request.buffers, clock=clock,
+                        effects=None if fx.simple else fx)
     gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
     diagnostics.update(shaded.diagnostics)
+    coverage = gbuf.mask.astype(np.float64)
+    if n_ss > 1:
+        with clock("supersample"):
+            results = {m: replace(r, image=_box(r.image, n_ss)) for m, r in results.items()}
+            coverage = _box(coverage, n_ss)
     reference = scores = surface_mask = None
     if request.scores:
         from .scores import score
 
         with clock("reference"):
-            reference = src.reference(camera, request.light)
+            reference = src.reference(render_camera, request.light, None if fx.simple else fx)
             _require_finite("reference", reference.image)
         with clock("scores"):
-            surface_mask = gbuf.mask & reference.mask
+            both = gbuf.mask & reference.mask
+            if n_ss > 1:
+                # a pixel is on the surface when every one of its samples is covered by both
+                surface_mask = _box(both.astype(np.float64), n_ss) == 1.0
+                ref_small = replace(reference, image=_box(reference.image, n_ss),
+                                    mask=_box(reference.mask.astype(np.float64), n_ss) > 0,
+                                    normal=_box_normals(reference.normal, n_ss), depth=_box(reference.depth, n_ss))
+            else:
+                surface_mask, ref_small = both, reference
             scores = {}
             for m, res in results.items():
                 normal_img = gbuf.scatter(res.normal) if res.normal is not None else None
-                scores[m] = score(res.image, reference.image, surface_mask, data_range=1.0,
-                                  normal=normal_img, true_normal=reference.normal)
+                if normal_img is not None and n_ss > 1:
+                    normal_img = _box_normals(normal_img, n_ss)
+                scores[m] = score(res.image, ref_small.image, surface_mask, data_range=1.0,
+                                  normal=normal_img, true_normal=ref_small.normal)
+            reference = ref_small
     times = {k: v for k, v in clock.times.items() if k in names or k in ("tessellate", "load", "normals")}
     times["shade"] = sum(mode_times.values())
     times["total"] = time.perf_counter() - t_start
     return RenderResult(request=request, plan=stages, mesh=src.mesh, camera=camera, gbuffer=gbuf, modes=results,
                         reference=reference, scores=scores, surface_mask=surface_mask,
                         normals_error_deg=src.normals_error, time_s=times, mode_time_s=mode_times,
-                        diagnostics=diagnostics, reference_info=src.reference_info, shaded_mesh=shaded_mesh)
+                        diagnostics=diagnostics, reference_info=src.reference_info, shaded_mesh=shaded_mesh,
+                        coverage=coverage)
+
+
+def _box(img: np.ndarray, n: int) -> np.ndarray:
+    """Box filter of n x n blocks: (H n, W n) -> (H, W)."""
+    h, w = img.shape[0] // n, img.shape[1] // n
+    with np.errstate(invalid="ignore"):
+        return img.reshape(h, n, w, n, *img.shape[2:]).mean(axis=(1, 3))
+
+
+def _box_normals(img: np.ndarray, n: int) -> np.ndarray:
+    from .kernels import normalize
+
+    avg = _box(np.nan_to_num(img, posinf=0.0, neginf=0.0), n)
+    return normalize(avg.reshape(-1, 3))[0].reshape(avg.shape)
 
 
 @dataclass(frozen=True)
@@ -471,10 +577,10 @@ def _procedural_source(request, clock, diagnostics) -> _Source:
             normals_error = {"mean": float(ang.mean()), "max": float(ang.max())}
     center, radius = surface.bounding_sphere()
 
-    def reference(camera, light):
+    def reference(camera, light, effects=None):
         from .reference import render_reference
 
-        return render_reference(surface, camera, light)
+        return render_reference(surface, camera, light, effects)
 
     return _Source(mesh, vertices, faces, vnormals, center, radius, surface.closed, normals_error, reference,
                    {"kind": "analytic"})
@@ -523,10 +629,10 @@ def _mesh_source(request, clock, diagnostics) -> _Source:
                                      "facets": None, "kind": "file"})
     info: dict = {}
 
-    def reference(camera, light):
+    def reference(camera, light, effects=None):
         ref_mesh, desc = _reference_mesh(request, loaded)
         info.update(desc)
-        return render_mesh_reference(ref_mesh, camera, light)
+        return render_mesh_reference(ref_mesh, camera, light, effects)
 
     return _Source(mesh, v, f, n, center, radius, True, None, reference, info)
 
@@ -560,14 +666,14 @@ def _reference_mesh(request, loaded):
              "normals": "angle"})
 
 
-def render_mesh_reference(mesh, camera, light):
+def render_mesh_reference(mesh, camera, light, effects=None):
     """Phong shading of a (finer) mesh's own vertex normals, with the same camera and light.
 
     Returns a ``Reference``: image, coverage mask, per-pixel Phong normal and depth.
     """
     from .reference import Reference
 
-    out = shade_mesh(mesh, camera, light, ("phong",), may_cull=True, want_normals=True)
+    out = shade_mesh(mesh, camera, light, ("phong",), may_cull=True, want_normals=True, effects=effects)
     g = out.gbuffer
     res = out.modes["phong"]
     return Reference(image=res.image, mask=g.mask, normal=g.scatter(res.normal), depth=g.depth.astype(np.float64))

@@ -34,7 +34,7 @@ class Reference:
     depth: np.ndarray
 
 
-def render_reference(surface, camera, light) -> Reference:
+def render_reference(surface, camera, light, effects=None) -> Reference:
     """Ray-cast ``surface`` with ``camera`` and shade it with the exact normals.
 
     Parameters
@@ -42,6 +42,9 @@ def render_reference(surface, camera, light) -> Reference:
     surface : assets_gen.Surface
     camera : meshshade.camera.Camera
     light : (3,) float64, unit, toward the light.
+    effects : meshshade.scene.Effects, optional
+        The scene's lights and material, evaluated with the exact position and
+        normal of the true surface (V = -ray direction); default: diffuse ``light``.
     """
     h, w = camera.shape
     origins, dirs = camera.rays()
@@ -49,6 +52,13 @@ def render_reference(surface, camera, light) -> Reference:
     hit = np.isfinite(t)
     facing = np.einsum("ij,ij->i", n, dirs) > 0
     n[facing] *= -1.0                      # two-sided: face the viewer
-    intensity = np.where(hit, np.maximum(n @ np.asarray(light, dtype=np.float64), 0.0), 0.0)
+    if effects is None or effects.simple:
+        intensity = np.where(hit, np.maximum(n @ np.asarray(light, dtype=np.float64), 0.0), 0.0)
+    else:
+        from .lighting import illuminate
+
+        intensity = np.zeros(len(t))
+        p = origins[hit] + t[hit, None] * dirs[hit]
+        intensity[hit] = illuminate(n[hit], p, -dirs[hit], effects)
     return Reference(image=intensity.reshape(h, w), mask=hit.reshape(h, w), normal=n.reshape(h, w, 3),
                      depth=t.reshape(h, w))

@@ -112,9 +112,9 @@ register("gouraud", {"vertex-light"}, False, "shade_gouraud",
          "classic Gouraud: vertex intensities clipped at 0, then interpolated")
 register("gouraud-signed", {"vertex-light"}, False, "shade_gouraud_signed",
          "the article's Gouraud: unclipped N.L interpolated, clipped per pixel")
-register("phong", {"vertex-light", "face-gram"}, True, "shade_phong",
+register("phong", {"vertex-dot-light", "face-gram"}, True, "shade_phong",
          "Phong normal interpolation: components interpolated, then renormalised")
-register("slerp", {"vertex-light", "face-gram", "edge-angles"}, True, "shade_slerp",
+register("slerp", {"vertex-dot-light", "face-gram", "edge-angles"}, True, "shade_slerp",
          "equal-angle interpolation, scanline form (edges, then span)")
 
 

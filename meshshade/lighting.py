@@ -1,0 +1,159 @@
+"""The lighting model for scenes with effects, and the general (non-scalar) shading path.
+
+I = ambient + sum over lights of intensity * attenuation * (kd max(0, N . L) + specular),
+with specular = ks max(0, R . V)^e (Phong illumination, R = 2 (N . L) N - L) or
+ks max(0, N . H)^e (Blinn-Phong, H = (L + V)/|L + V|), counted only where N . L > 0.
+Point lights have a per-point light vector L = (p_light - p)/|p_light - p| and an optional
+inverse-square falloff. The view vector V is per point for a perspective camera and
+constant for an orthographic one.
+
+The article's case (one directional light, diffuse, kd = 1) never comes here: it takes the
+scalar fast paths of ``meshshade.shading.modes``. Everything here is computed only when a
+scene asks for it (see ``pipeline.plan``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels import normalize
+
+__all__ = ["illuminate", "shade_with_effects"]
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarray | None, effects,
+               signed_diffuse: bool = False):
+    """Intensity at points with unit ``normals`` (n, 3).
+
+    Parameters
+    ----------
+    normals : (n, 3) float64 unit
+    positions : (n, 3) float64 or None (needed for point lights)
+    view : (n, 3) or (3,) float64 unit vectors toward the eye, or None (needed for specular)
+    effects : meshshade.scene.Effects
+    signed_diffuse : also return the unclipped diffuse sum (for the article's Gouraud)
+
+    Returns
+    -------
+    intensity : (n,) float64 [, diffuse_unclipped : (n,) float64]
+    """
+    n = normals
+    m = effects.material
+    total = np.full(len(n), float(m.ambient))
+    unclipped = np.zeros(len(n))
+    if view is not None:
+        view = np.broadcast_to(view, n.shape)
+    for lt in effects.lights:
+        if lt.type == "directional":
+            ldir = np.broadcast_to(np.asarray(lt.to_light, dtype=np.float64), n.shape)
+            atten = lt.intensity
+        else:
+            d = np.asarray(lt.position, dtype=np.float64) - positions
+            ldir, _ = normalize(d, fallback=n)
+            atten = lt.intensity * (1.0 / np.maximum(_dot(d, d), 1e-300) if lt.falloff == "inverse-square" else 1.0)
+        ndl = _dot(n, ldir)
+        unclipped += atten * m.kd * ndl
+        lit = ndl > 0
+        term = m.kd * np.maximum(ndl, 0.0)
+        if m.specular is not None:
+            sp = m.specular
+            if sp.model == "phong":
+                r = 2.0 * ndl[:, None] * n - ldir
+                c = _dot(r, view)
+            else:
+                h, _ = normalize(ldir + view, fallback=n)
+                c = _dot(n, h)
+            term = term + np.where(lit, sp.ks * np.maximum(c, 0.0) ** sp.exponent, 0.0)
+        total += atten * term
+    if signed_diffuse:
+        return total, unclipped
+    return total
+
+
+def _view_vectors(camera, positions, n):
+    """Unit vectors toward the eye: per point (perspective) or constant (orthographic)."""
+    if camera.projection == "orthographic":
+        _, _, f = camera.basis()
+        return -f
+    v, _ = normalize(np.asarray(camera.eye) - positions, fallback=np.array([0.0, 0.0, 1.0]))
+    return v
+
+
+def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
+    """The general path of one mode under a scene's effects.
+
+    Per-pixel modes light their interpolated normal (and, for point lights or a
+    perspective specular, the interpolated position) at every pixel; Gouraud lights the
+    vertices and interpolates the intensities, so a highlight inside a facet is lost --
+    the textbook failure this path exists to show.
+    """
+    from .shading import ModeResult
+    from .shading.modes import _phong_vector, slerp_normals
+
+    mesh = ctx.mesh
+    w = gbuf.weights
+    need_pos = effects.has_point or (effects.material.specular is not None and camera.projection == "perspective")
+    diagnostics = {}
+    if mode in ("gouraud", "gouraud-signed"):
+        vn, vp = mesh.vertex_normals, mesh.vertices
+        view = _view_vectors(camera, vp, len(vp)) if effects.material.specular is not None else None
+        tables = {}
+        for sign in ((1.0,) if gbuf.all_front else (1.0, -1.0)):
+            tables[sign] = illuminate(vn * sign, vp, view, effects, signed_diffuse=True)
+        c = gbuf.corners
+        sign = np.ones(gbuf.face.size) if gbuf.all_front else gbuf.face_sign[gbuf.face]
+
+        def interp(k):   # per pixel: sum_j w_j table[sign][k][corner j]
+            out = np.zeros(gbuf.face.size)
+            for s_val, tab in tables.items():
+                sel = sign == s_val
+                out[sel] = (w[0][sel] * tab[k][c[0][sel]] + w[1][sel] * tab[k][c[1][sel]]
+                            + w[2][sel] * tab[k][c[2][sel]])
+            return out
+
+        total = interp(0)
+        if mode == "gouraud-signed":
+            # the article's form: the diffuse part is interpolated unclipped and clipped after
+            diffuse_unclipped = interp(1)
+            diffuse_clipped_interp = _interp_clipped_diffuse(gbuf, mesh, tables, sign, effects)
+            total = total - diffuse_clipped_interp + np.maximum(diffuse_unclipped, 0.0)
+        values = total
+        normal = None
+    else:
+        if mode == "flat":
+            # the face normal, lit per pixel (constant per face only under directional diffuse light)
+            px_sign = np.ones(gbuf.face.size) if gbuf.all_front else gbuf.face_sign[gbuf.face]
+            normal = mesh.face_normals[gbuf.face] * px_sign[:, None]
+        elif mode == "phong":
+            normal, short = _phong_vector(gbuf, ctx)
+            diagnostics["short_normal_fallback"] = int(short.sum())
+        else:
+            normal, anti = slerp_normals(gbuf, ctx)
+            diagnostics["antiparallel_fallback"] = int(anti.sum())
+        pos = None
+        if need_pos:
+            c = gbuf.corners
+            v = mesh.vertices
+            pos = w[0][:, None] * v[c[0]] + w[1][:, None] * v[c[1]] + w[2][:, None] * v[c[2]]
+        view = _view_vectors(camera, pos, gbuf.face.size) if effects.material.specular is not None else None
+        values = illuminate(normal, pos, view, effects)
+    return ModeResult(name=mode, image=gbuf.scatter(values), values=values,
+                      normal=normal if ctx.want_normals else None, diagnostics=diagnostics)
+
+
+def _interp_clipped_diffuse(gbuf, mesh, tables, sign, effects):
+    """The interpolated per-vertex *clipped* diffuse part, to swap for the signed one."""
+    from dataclasses import replace
+
+    diffuse_only = replace(effects, material=replace(effects.material, ambient=0.0, specular=None))
+    c, w = gbuf.corners, gbuf.weights
+    out = np.zeros(gbuf.face.size)
+    for s_val in tables:
+        tab = illuminate(mesh.vertex_normals * s_val, mesh.vertices, None, diffuse_only)
+        sel = sign == s_val
+        out[sel] = w[0][sel] * tab[c[0][sel]] + w[1][sel] * tab[c[1][sel]] + w[2][sel] * tab[c[2][sel]]
+    return out

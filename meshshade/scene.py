@@ -1,0 +1,307 @@
+"""Scenes: what to render and which effects to simulate, as validated frozen data.
+
+A scene file is TOML, read with the standard library's ``tomllib``::
+
+    [surface]            # or [mesh] path = "model.ply", reference = "fine.ply"
+    shape = "sphere"
+    radius = 1.0
+    facets = 16
+    normals = "analytic"
+
+    [camera]
+    projection = "perspective"
+    eye = [0, 0, 4]
+    fov_deg = 40
+
+    [[light]]
+    type = "directional"           # or "point": position = [x, y, z], falloff = "none" | "inverse-square"
+    to_light = [-1, 1, 1]
+    intensity = 1.0
+
+    [material]
+    kd = 1.0
+    ambient = 0.0                  # off unless > 0
+    specular = { model = "phong", ks = 0.5, exponent = 40 }   # or "blinn"; absent = no specular
+
+    [render]
+    size = [512, 512]
+    modes = ["flat", "gouraud", "phong", "slerp"]
+    samples_per_pixel = 1          # 4 or 16: an n x n ordered grid, box-filtered; the reference too
+
+*Phong shading* (a mode: how normals are interpolated) and *Phong illumination*
+(``specular.model = "phong"``, an effect) are different things; the names keep them apart.
+
+Every error names the file, the key path and the problem, and for a misspelt key
+suggests the nearest valid one.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Light", "Specular", "Material", "Effects", "SceneError", "load_scene", "DIRECTIONAL_DIFFUSE"]
+
+
+class SceneError(ValueError):
+    """A scene that cannot be used; the message names the file, key path and problem."""
+
+
+@dataclass(frozen=True)
+class Light:
+    """One light. ``to_light`` (directional, unit) or ``position`` (point)."""
+
+    type: str = "directional"
+    to_light: tuple | None = (-1 / math.sqrt(3), 1 / math.sqrt(3), 1 / math.sqrt(3))
+    position: tuple | None = None
+    intensity: float = 1.0
+    falloff: str = "none"
+
+
+@dataclass(frozen=True)
+class Specular:
+    """Phong *illumination* (R.V)^e or Blinn-Phong (N.H)^e, times ks."""
+
+    model: str = "phong"
+    ks: float = 0.5
+    exponent: float = 40.0
+
+
+@dataclass(frozen=True)
+class Material:
+    kd: float = 1.0
+    ambient: float = 0.0
+    specular: Specular | None = None
+
+
+@dataclass(frozen=True)
+class Effects:
+    """The lighting model and sampling of a render.
+
+    ``simple`` is the article's case: one directional light of intensity 1, kd = 1, no
+    ambient, no specular, one sample per pixel. It takes the fast scalar paths.
+    """
+
+    lights: tuple = (Light(),)
+    material: Material = field(default_factory=Material)
+    samples_per_pixel: int = 1
+
+    @property
+    def simple(self) -> bool:
+        m = self.material
+        return (len(self.lights) == 1 and self.lights[0].type == "directional" and self.lights[0].intensity == 1.0
+                and m.kd == 1.0 and m.ambient == 0.0 and m.specular is None and self.samples_per_pixel == 1)
+
+    @property
+    def has_point(self) -> bool:
+        return any(lt.type == "point" for lt in self.lights)
+
+    def to_json(self) -> dict:
+        m = self.material
+        return {"lights": [{k: v for k, v in vars(lt).items() if v is not None} for lt in self.lights],
+                "material": {"kd": m.kd, "ambient": m.ambient,
+                             "specular": None if m.specular is None else vars(m.specular)},
+                "samples_per_pixel": self.samples_per_pixel}
+
+
+def DIRECTIONAL_DIFFUSE(to_light) -> Effects:
+    """The CLI shorthand: one directional light toward ``to_light``, diffuse only."""
+    return Effects(lights=(Light(to_light=tuple(float(x) for x in to_light)),))
+
+
+# ---------------------------------------------------------------- TOML loading and validation
+_KEYS = {
+    "surface": {"shape", "radius", "height", "capped", "amplitude", "wavelength", "periods", "width", "facets",
+                "normals", "kind"},
+    "mesh": {"path", "reference", "normals", "crease"},
+    "camera": {"projection", "eye", "target", "up", "height", "fov_deg"},
+    "light": {"type", "to_light", "position", "intensity", "falloff"},
+    "material": {"kd", "ambient", "specular"},
+    "specular": {"model", "ks", "exponent"},
+    "render": {"size", "modes", "samples_per_pixel"},
+}
+_TOP = {"surface", "mesh", "camera", "light", "material", "render"}
+
+
+class _Ctx:
+    def __init__(self, path):
+        self.path = str(path)
+
+    def fail(self, key: str, problem: str):
+        raise SceneError(f"{self.path}: {key}: {problem}")
+
+    def check_keys(self, table: dict, allowed: set, where: str):
+        for k in table:
+            if k not in allowed:
+                near = difflib.get_close_matches(k, sorted(allowed), n=1)
+                hint = f"; did you mean '{near[0]}'?" if near else f"; expected one of {', '.join(sorted(allowed))}"
+                self.fail(f"{where}.{k}" if where else k, f"unknown key{hint}")
+
+    def number(self, table, key, where, default=None, minimum=None, exclusive=False):
+        if key not in table:
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.fail(f"{where}.{key}", f"expected a finite number, got {v!r}")
+        if minimum is not None and (v <= minimum if exclusive else v < minimum):
+            self.fail(f"{where}.{key}", f"must be {'>' if exclusive else '>='} {minimum}, got {v!r}")
+        return float(v)
+
+    def vec3(self, table, key, where):
+        if key not in table:
+            return None
+        v = table[key]
+        if (not isinstance(v, list) or len(v) != 3
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in v)):
+            self.fail(f"{where}.{key}", f"expected three finite numbers [x, y, z], got {v!r}")
+        return tuple(float(x) for x in v)
+
+    def choice(self, table, key, where, options, default=None):
+        if key not in table:
+            return default
+        v = table[key]
+        if v not in options:
+            near = difflib.get_close_matches(str(v), list(options), n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            self.fail(f"{where}.{key}", f"expected one of {', '.join(options)}, got {v!r}{hint}")
+        return v
+
+
+def load_scene(path, overrides: dict | None = None):
+    """Read a TOML scene into a ``RenderRequest``; ``overrides`` (from CLI flags) win.
+
+    Raises
+    ------
+    SceneError naming the file, the key path and the problem.
+    """
+    import tomllib
+
+    from .pipeline import RenderRequest
+    from .shading import MODES
+
+    p = Path(path)
+    ctx = _Ctx(p)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise SceneError(f"{p}: no such scene file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML ({exc})") from None
+    ctx.check_keys(data, _TOP, "")
+    if "surface" in data and "mesh" in data:
+        ctx.fail("surface", "give either [surface] or [mesh], not both")
+    kw: dict = {}
+    if "mesh" in data:
+        m = data["mesh"]
+        ctx.check_keys(m, _KEYS["mesh"], "mesh")
+        if "path" not in m:
+            ctx.fail("mesh.path", "missing; expected the mesh file to render")
+        base = p.parent
+        kw["mesh"] = str((base / m["path"]).resolve()) if not Path(m["path"]).is_absolute() else m["path"]
+        if "reference" in m:
+            kw["reference"] = str((base / m["reference"]).resolve())
+        kw["normals"] = ctx.choice(m, "normals", "mesh", ("file", "uniform", "area", "angle", "max"))
+        kw["crease"] = ctx.number(m, "crease", "mesh", minimum=0)
+    else:
+        s = data.get("surface", {})
+        ctx.check_keys(s, _KEYS["surface"], "surface")
+        kw["shape"] = ctx.choice(s, "shape", "surface", ("sphere", "cylinder", "sine", "sine2"), "sphere")
+        params = {}
+        for k in ("radius", "height", "amplitude", "wavelength", "periods", "width"):
+            v = ctx.number(s, k, "surface", minimum=0, exclusive=True)
+            if v is not None:
+                params[k] = v
+        if "capped" in s:
+            if not isinstance(s["capped"], bool):
+                ctx.fail("surface.capped", f"expected true or false, got {s['capped']!r}")
+            params["capped"] = s["capped"]
+        kw["params"] = params
+        if "facets" in s:
+            if isinstance(s["facets"], bool) or not isinstance(s["facets"], int) or s["facets"] < 1:
+                ctx.fail("surface.facets", f"expected a positive integer, got {s['facets']!r}")
+            kw["facets"] = s["facets"]
+        kw["normals"] = ctx.choice(s, "normals", "surface", ("analytic", "uniform", "area", "angle", "max"))
+        kw["sphere_kind"] = ctx.choice(s, "kind", "surface", ("uv", "ico"), "uv")
+    c = data.get("camera", {})
+    ctx.check_keys(c, _KEYS["camera"], "camera")
+    kw["projection"] = ctx.choice(c, "projection", "camera", ("orthographic", "perspective"), "orthographic")
+    for k in ("eye", "target", "up"):
+        kw[k] = ctx.vec3(c, k, "camera")
+    kw["height"] = ctx.number(c, "height", "camera", minimum=0, exclusive=True)
+    fov = ctx.number(c, "fov_deg", "camera", minimum=0, exclusive=True)
+    if fov is not None and fov >= 180:
+        ctx.fail("camera.fov_deg", f"must be below 180 degrees, got {fov}")
+    kw["fov_deg"] = fov
+    lights = []
+    raw_lights = data.get("light", [])
+    if isinstance(raw_lights, dict):
+        raw_lights = [raw_lights]
+    for i, lt in enumerate(raw_lights):
+        where = f"light[{i}]"
+        ctx.check_keys(lt, _KEYS["light"], where)
+        typ = ctx.choice(lt, "type", where, ("directional", "point"), "directional")
+        intensity = ctx.number(lt, "intensity", where, 1.0, minimum=0)
+        if typ == "directional":
+            d = ctx.vec3(lt, "to_light", where)
+            if d is None:
+                ctx.fail(f"{where}.to_light", "missing; a directional light needs the direction toward it")
+            n = float(np.linalg.norm(d))
+            if not n > 0:
+                ctx.fail(f"{where}.to_light", "must not be zero length")
+            lights.append(Light("directional", tuple(x / n for x in d), None, intensity, "none"))
+        else:
+            pos = ctx.vec3(lt, "position", where)
+            if pos is None:
+                ctx.fail(f"{where}.position", "missing; a point light needs a position")
+            eye = kw.get("eye")
+            if eye is not None and np.allclose(pos, eye):
+                ctx.fail(f"{where}.position", f"a point light at the eye {list(eye)} lights nothing it can see "
+                                              "from outside; move it")
+            fall = ctx.choice(lt, "falloff", where, ("none", "inverse-square"), "none")
+            lights.append(Light("point", None, pos, intensity, fall))
+    mat = data.get("material", {})
+    ctx.check_keys(mat, _KEYS["material"], "material")
+    spec = None
+    if "specular" in mat:
+        sp = mat["specular"]
+        if not isinstance(sp, dict):
+            ctx.fail("material.specular", f"expected a table {{ model, ks, exponent }}, got {sp!r}")
+        ctx.check_keys(sp, _KEYS["specular"], "material.specular")
+        spec = Specular(ctx.choice(sp, "model", "material.specular", ("phong", "blinn"), "phong"),
+                        ctx.number(sp, "ks", "material.specular", 0.5, minimum=0),
+                        ctx.number(sp, "exponent", "material.specular", 40.0, minimum=0))
+    material = Material(ctx.number(mat, "kd", "material", 1.0, minimum=0),
+                        ctx.number(mat, "ambient", "material", 0.0, minimum=0), spec)
+    r = data.get("render", {})
+    ctx.check_keys(r, _KEYS["render"], "render")
+    if "size" in r:
+        sz = r["size"]
+        if (not isinstance(sz, list) or len(sz) != 2
+                or any(isinstance(x, bool) or not isinstance(x, int) or x < 1 for x in sz)):
+            ctx.fail("render.size", f"expected [W, H] with positive integers, got {sz!r}")
+        kw["size"] = tuple(sz)
+    if "modes" in r:
+        ms = r["modes"]
+        if not isinstance(ms, list) or not ms:
+            ctx.fail("render.modes", f"expected a list of modes, got {ms!r}")
+        for mname in ms:
+            if mname not in MODES and mname != "all":
+                near = difflib.get_close_matches(str(mname), list(MODES), n=1)
+                ctx.fail("render.modes", f"unknown mode {mname!r}" + (f"; did you mean '{near[0]}'?" if near else ""))
+        kw["modes"] = tuple(ms)
+    spp = r.get("samples_per_pixel", 1)
+    if isinstance(spp, bool) or not isinstance(spp, int) or spp < 1 or math.isqrt(spp) ** 2 != spp:
+        ctx.fail("render.samples_per_pixel", f"expected a square number of samples (1, 4, 9, 16 ...), got {spp!r}")
+    effects = Effects(lights=tuple(lights) if lights else (Light(),), material=material, samples_per_pixel=spp)
+    kw["effects"] = effects
+    kw = {k: v for k, v in kw.items() if v is not None}
+    if overrides:
+        kw.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return RenderRequest(**kw)
+    except ValueError as exc:
+        raise SceneError(f"{p}: {exc}") from None

@@ -1,0 +1,159 @@
+"""Scenes with effects: plans that hold only what is called for, the Gouraud highlight
+failure, point lights, supersampling, validation, and the example scenes."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from meshshade.pipeline import RenderRequest, plan, render
+from meshshade.scene import Effects, Light, Material, SceneError, Specular, load_scene
+from meshshade_cli.main import main
+
+EXAMPLES = sorted((Path(__file__).parent.parent / "examples").glob("*.toml"))
+SMALL = (48, 40)
+
+
+def _names(req):
+    return {s.name for s in plan(req)}
+
+
+def test_plans_hold_only_what_is_called_for():
+    modes = ("flat", "gouraud", "phong", "slerp")
+    directional = RenderRequest(shape="sphere", modes=modes, effects=Effects(lights=(Light(to_light=(0, 0, 1.0),
+                                                                                            intensity=0.8),)))
+    names = _names(directional)
+    for absent in ("view-vectors", "light-vectors", "light-vectors:vertex", "specular", "interpolate:position",
+                   "ambient", "supersample"):
+        assert absent not in names
+    assert "diffuse" in names
+    point = RenderRequest(shape="sphere", modes=modes, effects=Effects(lights=(Light("point", None, (2.0, 2, 3), 0.8),)))
+    assert _names(point) - names == {"interpolate:position", "light-vectors", "light-vectors:vertex"}
+    assert names - _names(point) == set()
+    phong_only = RenderRequest(shape="sphere", modes=("phong",))
+    assert "vertex-light" not in _names(phong_only)           # no Gouraud vertex intensities
+    spec = RenderRequest(shape="sphere", modes=modes, projection="perspective",
+                         effects=Effects(material=Material(specular=Specular())))
+    assert {"view-vectors", "specular", "interpolate:position"} <= _names(spec)
+
+
+def test_plan_that_ran_is_recorded(tmp_path):
+    from meshshade.output import write_outputs
+
+    fx = Effects(lights=(Light("point", None, (2.0, 2, 3), 5.0, "inverse-square"),), material=Material(ambient=0.1))
+    r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("phong",), effects=fx))
+    doc = write_outputs(r, tmp_path)
+    assert {"light-vectors", "ambient", "interpolate:position"} <= set(doc["plan"])
+    assert doc["scene"]["effects"]["lights"][0]["type"] == "point"
+
+
+def _highlight_effects():
+    from assets_gen import Sphere
+
+    m = Sphere().tessellate(8)
+    c = np.asarray(m.triangles_center)
+    c = c / np.linalg.norm(c, axis=1, keepdims=True)
+    n = c[np.argmax(c @ np.array([0.35, 0.3, 0.88]))]          # the centre of a front facet
+    v = np.array([0.0, 0.0, 1.0])
+    to_light = 2 * (n @ v) * n - v                                # mirror of the view: highlight there
+    return Effects(lights=(Light(to_light=tuple(to_light)),),
+                   material=Material(kd=0.5, specular=Specular("phong", 1.0, 60.0)))
+
+
+def test_gouraud_misses_a_highlight_inside_a_facet():
+    r = render(RenderRequest(shape="sphere", facets=8, size=(128, 128), modes=("gouraud", "phong", "slerp"),
+                             effects=_highlight_effects()))
+    ref = r.reference.image
+    highlight = ref > 0.5 * ref.max()
+    assert highlight.sum() > 20
+    assert r.scores["phong"].psnr_surface > r.scores["gouraud"].psnr_surface + 3
+    assert r.modes["gouraud"].image[highlight].max() < 0.5 * ref.max()          # lost inside the facet
+    assert r.modes["phong"].image[highlight].max() > 0.9 * ref.max()            # caught per pixel
+
+
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_two_point_lights_sum(projection):
+    a = Light("point", None, (-3.0, 2.0, 3.0), 7.0, "inverse-square")
+    b = Light("point", None, (2.0, -1.0, 2.5), 3.0, "none")
+    mat = Material(kd=0.8, specular=Specular("blinn", 0.4, 20.0))
+    kw = dict(shape="cylinder", facets=12, size=SMALL, modes=("flat", "gouraud", "phong", "slerp"),
+              projection=projection)
+    both = render(RenderRequest(effects=Effects(lights=(a, b), material=mat), **kw))
+    one = render(RenderRequest(effects=Effects(lights=(a,), material=mat), **kw))
+    two = render(RenderRequest(effects=Effects(lights=(b,), material=mat), **kw))
+    for m in kw["modes"]:
+        np.testing.assert_allclose(both.modes[m].image, one.modes[m].image + two.modes[m].image, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(both.reference.image, one.reference.image + two.reference.image, atol=1e-12)
+
+
+def test_far_point_light_converges_to_directional():
+    d = np.array([-1.0, 1.0, 1.0]) / math.sqrt(3)
+    directional = render(RenderRequest(shape="sphere", facets=12, size=SMALL, modes=("gouraud", "phong"),
+                                       effects=Effects(lights=(Light(to_light=tuple(d), intensity=0.9),))))
+    errs = []
+    for dist in (1e2, 1e4, 1e6):
+        far = render(RenderRequest(shape="sphere", facets=12, size=SMALL, modes=("gouraud", "phong"),
+                                   effects=Effects(lights=(Light("point", None, tuple(d * dist), 0.9),))))
+        errs.append(max(np.abs(far.modes[m].image - directional.modes[m].image).max() for m in ("gouraud", "phong")))
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-5
+
+
+def test_supersampled_reference_converges_to_the_pixel_average():
+    def ref(spp):
+        r = render(RenderRequest(shape="sphere", facets=16, size=(24, 20), modes=("phong",),
+                                 effects=Effects(samples_per_pixel=spp)))
+        return r.reference.image
+
+    truth = ref(256)                                              # 16 x 16 samples per pixel
+    errs = [np.abs(ref(n * n) - truth).mean() for n in (1, 2, 4, 8)]
+    assert all(a > b for a, b in zip(errs, errs[1:])), errs
+    assert errs[-1] < errs[0] / 5
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "scene.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text,message", [
+    ("[[light]]\ntype = 'directional'\nto_light = [1, 1, 1]\nintensty = 2\n",
+     "light[0].intensty: unknown key; did you mean 'intensity'?"),
+    ("[material]\nspecular = { model = 'phong', ks = 0.5, exponent = -4 }\n",
+     "material.specular.exponent: must be >= 0, got -4"),
+    ("[[light]]\ntype = 'directional'\nto_light = [0, 0, 0]\n", "light[0].to_light: must not be zero length"),
+    ("[camera]\neye = [0, 0, 4]\n[[light]]\ntype = 'point'\nposition = [0, 0, 4]\n",
+     "light[0].position: a point light at the eye"),
+    ("[fog]\ndensity = 1\n", "fog: unknown key; expected one of camera, light, material, mesh, render, surface"),
+    ("[surface]\nshape = 'sphre'\n", "surface.shape: expected one of sphere, cylinder, sine, sine2, got 'sphre'; "
+                                      "did you mean 'sphere'?"),
+    ("[render]\nsize = [64, 'x']\n", "render.size: expected [W, H] with positive integers"),
+    ("[material]\nkd = 'bright'\n", "material.kd: expected a finite number, got 'bright'"),
+    ("[render]\nsamples_per_pixel = 3\n", "render.samples_per_pixel: expected a square number"),
+    ("[[light]]\ntype = 'spot'\n", "light[0].type: expected one of directional, point, got 'spot'"),
+])
+def test_scene_validation_messages(tmp_path, text, message):
+    p = _write(tmp_path, text)
+    with pytest.raises(SceneError) as err:
+        load_scene(p)
+    assert str(err.value) == f"{p}: {message}" or str(err.value).startswith(f"{p}: {message}")
+    r = CliRunner().invoke(main, ["render", "--scene", str(p), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and message in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_flags_override_the_scene_file(tmp_path):
+    p = _write(tmp_path, "[surface]\nshape = 'cylinder'\nfacets = 6\n[render]\nsize = [32, 32]\n")
+    r = CliRunner().invoke(main, ["render", "--scene", str(p), "--facets", "10", "--size", "40x24", "--explain"])
+    assert r.exit_code == 0 and "cylinder at 10 facets" in r.stdout
+    req = load_scene(p, {"size": (40, 24)})
+    assert req.size == (40, 24) and req.facets == 6
+
+
+@pytest.mark.parametrize("scene", EXAMPLES, ids=lambda p: p.stem)
+def test_example_scenes_render(scene, tmp_path):
+    r = CliRunner().invoke(main, ["render", "--scene", str(scene), "--out", str(tmp_path), "--size", "64x48"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "metrics.json").exists()
