@@ -246,7 +246,10 @@ def _int_list(name: str, text: str) -> tuple[int, ...]:
 
 
 @main.command()
-@click.argument("shape", metavar="SHAPE|PATH")
+@click.argument("shape", metavar="SHAPE|PATH", required=False)
+@click.option("--scene", "scene_file", type=click.Path(dir_okay=False), default=None,
+              help="A TOML sweep scene: surface.facets, surface.normals, render.modes and a light's to_light "
+                   "may be lists, and the sweep runs their product.")
 @click.option("--facets", default="4,8,16,32,64,128", show_default=True, help="Comma-separated facet counts.")
 @click.option("--decimate", default=None, metavar="LIST",
               help="For a mesh file: comma-separated fractions of triangles kept, e.g. 0.5,0.25,0.125; "
@@ -266,7 +269,8 @@ def _int_list(name: str, text: str) -> tuple[int, ...]:
 @click.option("--targets", default="30,40,50", show_default=True,
               help="Surface-PSNR targets (dB) for the report's 'cheapest way to reach' answers.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output directory.")
-def sweep(shape, facets, decimate, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets, out_dir):
+def sweep(shape, scene_file, facets, decimate, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets,
+          out_dir):
     """Sweep SHAPE over facet counts (or a mesh file at PATH over --decimate levels), normals, lights
     and sizes; results go to OUT/results.sqlite, the report to OUT/report.html."""
     from meshshade.pipeline import DEFAULT_LIGHT
@@ -277,6 +281,23 @@ def sweep(shape, facets, decimate, modes, normals, sizes, lights, n_lights, repe
         if n_jobs is not None and n_jobs < 1:
             raise ValueError(f"--jobs must be at least 1, got {n_jobs}")
         light_list = tuple(lights) + (hemisphere_lights(n_lights) if n_lights else ())
+        if scene_file is not None:
+            from dataclasses import replace
+
+            from meshshade.scene import load_sweep_scene
+
+            spec = replace(load_sweep_scene(scene_file), repeats=repeats)
+            from meshshade.output import ensure_writable_dir
+
+            ensure_writable_dir(out_dir)
+            rows = run_sweep(spec, out_dir, jobs=n_jobs)
+            from meshshade.report import write_report
+
+            _log(f"report: {write_report(out_dir, targets=_float_list('--targets', targets))}")
+            _log(f"{len(rows)} result rows in {out_dir}/results.sqlite and results.csv")
+            return
+        if shape is None:
+            raise ValueError("give a SHAPE, a mesh PATH, or --scene FILE")
         shape, mesh_path = _source(shape)
         if mesh_path is None and decimate is not None:
             raise ValueError("--decimate applies to a mesh file; a procedural shape sweeps --facets")

@@ -298,10 +298,11 @@ def _sweep_meta(db) -> dict:
 
     con = sqlite3.connect(db)
     try:
-        n_jobs, workers, repeats, mesh = con.execute(
-            "SELECT count(*), max(workers), max(repeats), max(mesh) FROM jobs").fetchone()
+        n_jobs, workers, repeats, mesh, effects = con.execute(
+            "SELECT count(*), max(workers), max(repeats), max(mesh), max(effects) FROM jobs").fetchone()
         lights = [json.loads(x) for (x,) in con.execute("SELECT DISTINCT light FROM jobs ORDER BY light_index")]
-        return {"jobs": n_jobs, "max_workers": workers, "repeats": repeats, "lights": lights, "mesh": mesh}
+        return {"jobs": n_jobs, "max_workers": workers, "repeats": repeats, "lights": lights, "mesh": mesh,
+                "effects": json.loads(effects) if effects else None}
     finally:
         con.close()
 
@@ -312,6 +313,14 @@ def _contact_sheet(rows, modes, facets, contact_facets, figdir, meta=None) -> st
     from .output import srgb_encode
     from .pipeline import RenderRequest, render
 
+    from .scene import Effects, Light, Material, Specular
+
+    fxj = (meta or {}).get("effects") or {}
+    mj = fxj.get("material") or {}
+    sp = mj.get("specular")
+    effects = Effects(lights=(Light(to_light=tuple(rows[0].light)),),
+                      material=Material(mj.get("kd", 1.0), mj.get("ambient", 0.0), Specular(**sp) if sp else None),
+                      samples_per_pixel=fxj.get("samples_per_pixel", 1))
     chosen = list(contact_facets or [facets[0], facets[len(facets) // 2], facets[-1]])
     chosen = list(dict.fromkeys(chosen))[:3]
     r0 = rows[0]
@@ -325,11 +334,11 @@ def _contact_sheet(rows, modes, facets, contact_facets, figdir, meta=None) -> st
 
             level = next(r for r in rows if r.facets == f)
             res = render(RenderRequest(mesh=decimated(meta["mesh"], level.decimate), reference=meta["mesh"],
-                                       size=size, modes=tuple(modes), light=light,
+                                       size=size, modes=tuple(modes), light=light, effects=effects,
                                        normals=None if r0.normals == "file" else r0.normals))
         else:
             res = render(RenderRequest(shape=r0.shape, facets=f, size=size, modes=tuple(modes), normals=r0.normals,
-                                       light=light))
+                                       light=light, effects=effects))
         errs = {m: np.abs(res.modes[m].image - res.reference.image) for m in modes}
         vmax = max(float(e[res.surface_mask].max()) if res.surface_mask.any() else 0 for e in errs.values()) or 1e-12
         for j, m in enumerate(modes + ["reference"]):

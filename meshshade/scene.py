@@ -44,7 +44,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Light", "Specular", "Material", "Effects", "SceneError", "load_scene", "DIRECTIONAL_DIFFUSE"]
+__all__ = ["Light", "Specular", "Material", "Effects", "SceneError", "load_scene", "load_sweep_scene",
+           "DIRECTIONAL_DIFFUSE"]
 
 
 class SceneError(ValueError):
@@ -178,19 +179,26 @@ def load_scene(path, overrides: dict | None = None):
     ------
     SceneError naming the file, the key path and the problem.
     """
+    p = Path(path)
+    return _request_from_data(_read(p), _Ctx(p), p.parent, overrides)
+
+
+def _read(p: Path) -> dict:
     import tomllib
 
-    from .pipeline import RenderRequest
-    from .shading import MODES
-
-    p = Path(path)
-    ctx = _Ctx(p)
     try:
-        data = tomllib.loads(p.read_text())
+        return tomllib.loads(p.read_text())
     except FileNotFoundError:
         raise SceneError(f"{p}: no such scene file") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{p}: not valid TOML ({exc})") from None
+
+
+def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | None = None):
+    from .pipeline import RenderRequest
+    from .shading import MODES
+
+    p = Path(ctx.path)
     ctx.check_keys(data, _TOP, "")
     if "surface" in data and "mesh" in data:
         ctx.fail("surface", "give either [surface] or [mesh], not both")
@@ -200,7 +208,6 @@ def load_scene(path, overrides: dict | None = None):
         ctx.check_keys(m, _KEYS["mesh"], "mesh")
         if "path" not in m:
             ctx.fail("mesh.path", "missing; expected the mesh file to render")
-        base = p.parent
         kw["mesh"] = str((base / m["path"]).resolve()) if not Path(m["path"]).is_absolute() else m["path"]
         if "reference" in m:
             kw["reference"] = str((base / m["reference"]).resolve())
@@ -305,3 +312,48 @@ def load_scene(path, overrides: dict | None = None):
         return RenderRequest(**kw)
     except ValueError as exc:
         raise SceneError(f"{p}: {exc}") from None
+
+
+def load_sweep_scene(path):
+    """Read a TOML scene for ``meshshade sweep``: ``surface.facets``, ``surface.normals``,
+    ``render.modes`` and a directional light's ``to_light`` may be lists, and the sweep runs
+    their product (light by light: one directional light per job); the material and the
+    samples per pixel apply to every job.
+
+    Returns
+    -------
+    SweepSpec
+    """
+    from .sweeps import SweepSpec
+
+    p = Path(path)
+    ctx = _Ctx(p)
+    data = _read(p)
+    s = dict(data.get("surface", {}))
+    r = dict(data.get("render", {}))
+    facets = s.pop("facets", [16])
+    facets = facets if isinstance(facets, list) else [facets]
+    for f in facets:
+        if isinstance(f, bool) or not isinstance(f, int) or f < 1:
+            ctx.fail("surface.facets", f"expected positive integers, got {f!r}")
+    normals = s.pop("normals", ["analytic"])
+    normals = normals if isinstance(normals, list) else [normals]
+    lights = []
+    for i, lt in enumerate(data.get("light", [])):
+        if lt.get("type", "directional") != "directional":
+            ctx.fail(f"light[{i}].type", "a sweep scene sweeps directional lights; point lights are for render")
+        d = lt.get("to_light")
+        dirs = d if isinstance(d, list) and d and isinstance(d[0], list) else [d]
+        for v in dirs:
+            one = _request_from_data({"light": [{**lt, "to_light": v}]}, ctx, p.parent)
+            lights.append(one.effects.lights[0].to_light)
+    probe = {k: v for k, v in data.items() if k != "light"}
+    probe["surface"] = {**s, "facets": facets[0], "normals": normals[0]}
+    probe["render"] = r
+    req = _request_from_data(probe, ctx, p.parent)
+    for n in normals:
+        _request_from_data({**probe, "surface": {**s, "facets": facets[0], "normals": n}}, ctx, p.parent)
+    fx = req.effects
+    return SweepSpec(shape=req.shape, facets=tuple(facets), modes=req.modes, normals=tuple(normals),
+                     lights=tuple(lights) or (req.light,), sizes=(req.size,), params=dict(req.params),
+                     material=fx.material, samples_per_pixel=fx.samples_per_pixel)

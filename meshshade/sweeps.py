@@ -40,7 +40,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     shape TEXT NOT NULL, params TEXT NOT NULL, facets INTEGER NOT NULL, normals TEXT NOT NULL,
     light TEXT NOT NULL, light_index INTEGER NOT NULL, width INTEGER NOT NULL, height INTEGER NOT NULL,
     modes TEXT NOT NULL, triangles INTEGER NOT NULL, repeats INTEGER NOT NULL, workers INTEGER NOT NULL,
-    mesh TEXT, decimate REAL,
+    mesh TEXT, decimate REAL, effects TEXT,
     rasterize_ms REAL NOT NULL, stage_ms TEXT NOT NULL, normals_error TEXT, finished_at REAL NOT NULL
 );
 CREATE TABLE IF NOT EXISTS results (
@@ -69,13 +69,24 @@ class Job:
     repeats: int
     mesh: str | None = None
     decimate: float | None = None
+    material: object = None
+    samples_per_pixel: int = 1
+
+    def effects(self):
+        """The job's lights and material: its swept light, diffuse by default."""
+        from .scene import Effects, Light, Material
+
+        return Effects(lights=(Light(to_light=self.light),), material=self.material or Material(),
+                       samples_per_pixel=self.samples_per_pixel)
 
     @property
     def key(self) -> str:
         """Stable identity of the job's parameters (not of its timing settings)."""
+        extra = [] if self.material is None and self.samples_per_pixel == 1 else \
+            [self.effects().to_json()["material"], self.samples_per_pixel]
         ident = json.dumps([self.shape, self.params, self.facets, self.normals,
                             [round(x, 12) for x in self.light], list(self.size), list(self.modes),
-                            self.mesh, self.decimate])
+                            self.mesh, self.decimate, *extra])
         return hashlib.sha256(ident.encode()).hexdigest()[:20]
 
 
@@ -110,6 +121,8 @@ class SweepSpec:
     repeats: int = 5
     mesh: str | None = None
     decimate: tuple = ()
+    material: object = None
+    samples_per_pixel: int = 1
 
     def __post_init__(self):
         from .pipeline import NORMAL_KINDS, _unit_light
@@ -157,7 +170,8 @@ def jobs_of(spec: SweepSpec) -> list[Job]:
                 for facets, dec in levels:
                     out.append(Job(spec.shape, params, int(facets) if facets is not None else 0, normals,
                                    tuple(light), li, tuple(size), tuple(spec.modes), spec.repeats,
-                                   mesh=spec.mesh, decimate=dec))
+                                   mesh=spec.mesh, decimate=dec, material=spec.material,
+                                   samples_per_pixel=spec.samples_per_pixel))
     return out
 
 
@@ -245,18 +259,20 @@ def run_job(job: Job, workers: int = 1) -> dict:
         # so they get angle-weighted estimates)
         req = RenderRequest(mesh=decimated(job.mesh, job.decimate), reference=job.mesh, modes=job.modes,
                             normals=None if job.normals == "file" else job.normals, size=job.size,
-                            light=job.light)
+                            light=job.light, effects=job.effects())
     else:
         req = RenderRequest(shape=job.shape, params=dict(job.params), facets=job.facets, modes=job.modes,
-                            normals=job.normals, size=job.size, light=job.light)
+                            normals=job.normals, size=job.size, light=job.light, effects=job.effects())
     res = render(req)
+    fx = req.effects
     mesh = res.shaded_mesh
     raster, shade = [], {m: [] for m in job.modes}
     stage_ms: dict[str, list] = {}
     for i in range(job.repeats + 1):                 # one warm-up, then the timed frames
         clock = _Clock()
         out = shade_mesh(mesh, res.camera, job.light, job.modes,
-                         may_cull=True if job.mesh is not None else req.surface().closed, clock=clock)
+                         may_cull=True if job.mesh is not None else req.surface().closed, clock=clock,
+                         effects=None if fx.simple else fx)
         if i == 0:
             continue
         raster.append(clock.times["rasterize"])
@@ -300,10 +316,11 @@ def _connect(path: Path) -> sqlite3.Connection:
 def _store(con: sqlite3.Connection, out: dict) -> None:
     job: Job = out["job"]
     with con:                                  # one transaction per job
-        con.execute("INSERT OR REPLACE INTO jobs VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+        con.execute("INSERT OR REPLACE INTO jobs VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (out["key"], job.shape, json.dumps(dict(job.params)), job.facets, job.normals,
                      json.dumps(list(job.light)), job.light_index, job.size[0], job.size[1], json.dumps(job.modes),
-                     out["triangles"], job.repeats, out["workers"], job.mesh, job.decimate, out["rasterize_ms"],
+                     out["triangles"], job.repeats, out["workers"], job.mesh, job.decimate,
+                     json.dumps(job.effects().to_json()), out["rasterize_ms"],
                      json.dumps(out["stage_ms"]), json.dumps(out["normals_error"]), time.time()))
         for r in out["rows"]:
             con.execute("INSERT OR REPLACE INTO results VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",

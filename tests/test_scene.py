@@ -157,3 +157,25 @@ def test_example_scenes_render(scene, tmp_path):
     r = CliRunner().invoke(main, ["render", "--scene", str(scene), "--out", str(tmp_path), "--size", "64x48"])
     assert r.exit_code == 0, r.output
     assert (tmp_path / "metrics.json").exists()
+
+
+def test_sweep_scene_runs_the_product_of_its_lists(tmp_path):
+    import sqlite3
+
+    scene = Path(__file__).parent.parent / "examples" / "sweeps" / "specular.toml"
+    r = CliRunner().invoke(main, ["sweep", "--scene", str(scene), "--out", str(tmp_path), "--repeats", "1",
+                                  "--jobs", "1"])
+    assert r.exit_code == 0, r.output
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    n_jobs, n_lights = con.execute("SELECT count(*), count(DISTINCT light) FROM jobs").fetchone()
+    effects = json_loads(con.execute("SELECT effects FROM jobs LIMIT 1").fetchone()[0])
+    con.close()
+    assert (n_jobs, n_lights) == (4 * 2, 2)                        # facets x light directions
+    assert effects["material"]["specular"]["model"] == "blinn"
+    assert (tmp_path / "report.html").exists()
+
+
+def json_loads(text):
+    import json
+
+    return json.loads(text)
