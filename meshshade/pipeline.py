@@ -418,7 +418,10 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
             from .lighting import shade_with_effects
 
             results[m] = shade_with_effects(m, gbuf, ctx, effects, camera)
-        mode_times[m] = time.perf_counter() - t0
+        # the explicit per-pixel normals (for metrics) are their own stage, not the pass's cost
+        normal_s = results[m].normal_time_s
+        mode_times[m] = time.perf_counter() - t0 - normal_s
+        clock.times["interpolate:normal"] = clock.times.get("interpolate:normal", 0.0) + normal_s
         for k, v in results[m].diagnostics.items():
             diagnostics[f"{m}:{k}"] = v
         _require_finite(f"shade:{m}", results[m].values)

@@ -88,6 +88,9 @@ class ModeResult:
         The per-pixel shading normal, for modes that have one.
     diagnostics : dict
         Counts of fallbacks taken (e.g. ``{"antiparallel_fallback": 0}``).
+    normal_time_s : float
+        Seconds spent on the explicit per-pixel normals (only when asked for), so
+        the pass's own time can be reported apart from them.
     """
 
     name: str
@@ -95,6 +98,7 @@ class ModeResult:
     values: object
     normal: object
     diagnostics: dict = field(default_factory=dict)
+    normal_time_s: float = 0.0
 
 
 MODES: dict[str, ModeSpec] = {}

@@ -72,11 +72,16 @@ def _finish_fast(name, gbuf, ctx, values, hard, vector_path, fallback_key):
         values[hard] = n_hard @ ctx.light
         fallbacks = int(used.sum())
     np.maximum(values, 0.0, out=values)
-    normal = None
+    normal, spent = None, 0.0
     if ctx.want_normals:
+        import time
+
+        t0 = time.perf_counter()
         normal, used = vector_path(gbuf, ctx)
         fallbacks = int(used.sum())
-    return _finish(name, gbuf, values, normal, **{fallback_key: fallbacks})
+        spent = time.perf_counter() - t0
+    res = _finish(name, gbuf, values, normal, **{fallback_key: fallbacks})
+    return ModeResult(res.name, res.image, res.values, res.normal, res.diagnostics, normal_time_s=spent)
 
 
 def _pixel_sign(gbuf) -> np.ndarray | float:
