@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Surface", "Sphere", "Cylinder", "SineSheet", "DoubleSineSheet", "SHAPES"]
+__all__ = ["Surface", "Sphere", "Cylinder", "SineSheet", "DoubleSineSheet", "SHAPES", "validate_facets"]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -565,3 +565,18 @@ class DoubleSineSheet(_HeightField):
 
 
 SHAPES = {"sphere": Sphere, "cylinder": Cylinder, "sine": SineSheet, "sine2": DoubleSineSheet}
+
+
+def validate_facets(shape: str, facets, kind: str = "uv") -> int:
+    """Check a facet count for ``shape`` without tessellating; returns it as an int.
+
+    Raises
+    ------
+    ValueError with the same message the tessellation would give.
+    """
+    if shape == "sphere":
+        return (_require_facets(facets, 0, "icosphere") if kind == "ico"
+                else _require_facets(facets, 4, "UV sphere", even=True))
+    if shape == "cylinder":
+        return _require_facets(facets, 3, "cylinder")
+    return _require_facets(facets, 1, "sine sheet" if shape == "sine" else "double sine sheet")

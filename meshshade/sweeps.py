@@ -138,6 +138,11 @@ class SweepSpec:
                 raise ValueError("--normals analytic needs an analytic surface; a mesh file has none")
         elif not self.facets:
             raise ValueError("a sweep needs at least one facet count")
+        else:
+            from assets_gen.surfaces import validate_facets
+
+            for f in self.facets:
+                validate_facets(self.shape, f)         # before any job starts
         object.__setattr__(self, "modes", resolve_modes(self.modes))
         for n in self.normals:
             if n not in NORMAL_KINDS:
