@@ -264,6 +264,7 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
         stages.append(Stage("reference", f"scores compare against {what}, Phong-shaded"))
     elif request.scores:
         stages.append(Stage("reference", "scores compare against the analytic surface"))
+    if request.scores:
         stages.append(Stage("scores", "scores are on (--no-scores turns them off)"))
     return tuple(stages)
 

@@ -214,3 +214,11 @@ def test_viewer_screenshot_is_not_blank(tmp_path):
     assert r.exit_code == 0, r.output
     img = np.asarray(Image.open(png).convert("L"), dtype=float)
     assert img.std() > 5 and len(np.unique(img)) > 20
+
+
+def test_mesh_plans_list_reference_and_scores(files):
+    from meshshade.pipeline import plan
+
+    names = [s.name for s in plan(RenderRequest(mesh=files["ply"]))]
+    assert names[0] == "load" and names[-2:] == ["reference", "scores"]
+    assert "scores" not in [s.name for s in plan(RenderRequest(mesh=files["ply"], scores=False))]
