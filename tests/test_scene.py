@@ -179,3 +179,46 @@ def json_loads(text):
     import json
 
     return json.loads(text)
+
+
+@pytest.mark.parametrize("model", ["phong", "blinn"])
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_reference_lighting_matches_the_formula_by_hand(model, projection):
+    """The reference's lighting, recomputed here from the closed-form sphere hit."""
+    point = Light("point", None, (2.0, 3.0, 4.0), 9.0, "inverse-square")
+    sun = Light(to_light=(-0.6, 0.0, 0.8), intensity=0.7)
+    fx = Effects(lights=(point, sun), material=Material(kd=0.8, ambient=0.05, specular=Specular(model, 0.6, 25.0)))
+    w, h = 32, 24
+    r = render(RenderRequest(shape="sphere", facets=8, size=(w, h), modes=("flat",), projection=projection,
+                             effects=fx))
+    cam = r.camera
+    origins, dirs = cam.rays()
+    b = np.einsum("ij,ij->i", origins, dirs)
+    disc = b * b - (np.einsum("ij,ij->i", origins, origins) - 1.0)
+    hit = disc >= 0
+    t = -b - np.sqrt(np.where(hit, disc, 0.0))
+    p = origins + t[:, None] * dirs
+    n = p.copy()
+    v = -dirs
+    expect = np.full(len(p), 0.05)
+    for lt, atten in ((point, None), (sun, sun.intensity)):
+        if lt.type == "point":
+            d = np.asarray(lt.position) - p
+            dist2 = np.einsum("ij,ij->i", d, d)
+            ldir = d / np.sqrt(dist2)[:, None]
+            a = lt.intensity / dist2
+        else:
+            ldir = np.broadcast_to(lt.to_light, p.shape)
+            a = atten
+        ndl = np.einsum("ij,ij->i", n, ldir)
+        if model == "phong":
+            refl = 2 * ndl[:, None] * n - ldir
+            c = np.einsum("ij,ij->i", refl, v)
+        else:
+            hv = ldir + v
+            hv = hv / np.linalg.norm(hv, axis=1, keepdims=True)
+            c = np.einsum("ij,ij->i", n, hv)
+        spec = np.where(ndl > 0, 0.6 * np.maximum(c, 0) ** 25.0, 0.0)
+        expect = expect + a * (0.8 * np.maximum(ndl, 0) + spec)
+    got = r.reference.image.reshape(-1)
+    np.testing.assert_allclose(got[hit], expect[hit], atol=1e-10, rtol=0)
