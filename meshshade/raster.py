@@ -374,9 +374,14 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
         halves[:, 1 if little else 0] = bits
         halves[:, 0 if little else 1] = face
         np.minimum.at(zbuf, pix, key)
-    rows, cols = np.nonzero((zbuf != _EMPTY).reshape(height, width))
-    pixel = rows * width + cols
-    face = (zbuf[pixel] & _LOW32).astype(np.intp)
+    pixel = np.flatnonzero(zbuf != _EMPTY)
+    if width & (width - 1) == 0:                  # a power of two: shifts and masks, no division
+        shift = width.bit_length() - 1
+        rows, cols = pixel >> shift, pixel & (width - 1)
+    else:
+        rows, cols = np.divmod(pixel, width)
+    # the face id is the key's low half: read it through a uint32 view, no mask pass
+    face = zbuf.view(np.uint32)[0 if little else 1::2][pixel].astype(np.intp)
     # screen-space barycentrics at pixel centres from per-face planes, relative to corner 0 (float64)
     area2 = setup.area2
     with np.errstate(divide="ignore", invalid="ignore"):       # degenerate faces never win a pixel

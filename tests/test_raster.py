@@ -123,14 +123,16 @@ def test_culling_drops_back_faces_only():
     assert _raster(xy, d, back, 12, 10, cull=False).mask.any()
 
 
-def test_weights_are_barycentric_and_nonnegative():
+@pytest.mark.parametrize("w,h", [(40, 30), (64, 30)])     # a power-of-two width takes the shift path
+def test_weights_are_barycentric_and_nonnegative(w, h):
     rng = np.random.default_rng(3)
-    xy, depth, faces = random_dyadic_mesh(rng, 40, 30, n_triangles=30)
-    g = _raster(xy, depth, faces, 40, 30)
+    xy, depth, faces = random_dyadic_mesh(rng, w, h, n_triangles=30)
+    g = _raster(xy, depth, faces, w, h)
     assert np.all(g.weights >= 0)
     np.testing.assert_allclose(g.weights.sum(axis=0), 1.0, atol=1e-15)
+    np.testing.assert_array_equal(g.rows * w + g.cols, g.pixel)
     # the weights reproduce the pixel centre from the corners
-    px = np.stack([g.pixel % 40 + 0.5, g.pixel // 40 + 0.5], axis=1)
+    px = np.stack([g.pixel % w + 0.5, g.pixel // w + 0.5], axis=1)
     rec = np.einsum("kn,knd->nd", g.weights, xy[g.corners])
     np.testing.assert_allclose(rec, px, atol=1e-9)
 
