@@ -397,8 +397,8 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     w = {"w0": weights[0], "w1": weights[1], "w2": weights[2]}
     ne.evaluate("1.0 - w1 - w2", local_dict=w, out=weights[0])
     # clamp and renormalise; only pixels with a negative weight need it
-    low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)", local_dict=w))
-    if low.size:
+    if pixel.size and min(weights[0].min(), weights[1].min(), weights[2].min()) < 0:
+        low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)", local_dict=w))
         wl = np.maximum(weights[:, low], 0.0)
         weights[:, low] = wl / wl.sum(axis=0)
     if perspective:
