@@ -203,3 +203,34 @@ def test_chunked_slerp_equals_one_chunk(monkeypatch):
     whole = render(req).modes["slerp"].values
     monkeypatch.setattr(modes, "PIXEL_CHUNK", 97)          # chunks split runs mid-span
     np.testing.assert_allclose(render(req).modes["slerp"].values, whole, atol=1e-15, rtol=0)
+
+
+def test_scanline_slerp_depends_on_screen_orientation_and_phong_does_not():
+    """Rolling the camera by 90 degrees maps the pixel grid onto itself, so every surface
+    point is sampled again at the same barycentric weights. Phong's normal depends only on
+    those weights; the scanline slerp also depends on which edges a scanline crosses, and
+    changes by ~1e-2 rad for vertex normals ~1 rad apart (NUMERICS.md)."""
+    from scipy.spatial import cKDTree
+
+    from meshshade.camera import Camera
+    from meshshade.kernels import angle_between
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import shade_mesh
+
+    v = np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0.0]])
+    n = np.array([[np.sin(-0.5), 0, np.cos(0.5)], [np.sin(0.5), 0, np.cos(0.5)], [0, np.sin(0.6), np.cos(0.6)]])
+    mesh = Mesh(v, np.array([[0, 1, 2]]), n)
+
+    def run(up):
+        cam = Camera("orthographic", eye=(0, 0, 5), target=(0, 0, 0), up=up, size=(200, 200), height=3.0,
+                     near=0.0, far=10.0)
+        out = shade_mesh(mesh, cam, (0, 0, 1), ("phong", "slerp"), may_cull=False, want_normals=True)
+        return out.gbuffer.weights.T, out.modes["phong"].normal, out.modes["slerp"].normal
+
+    wa, pa, sa = run((0, 1, 0))
+    wb, pb, sb = run((1, 0, 0))
+    d, idx = cKDTree(wb).query(wa)
+    same = d < 1e-12
+    assert same.sum() > 5000
+    assert angle_between(pa[same], pb[idx[same]]).max() < 1e-12
+    assert angle_between(sa[same], sb[idx[same]]).max() > 5e-3
