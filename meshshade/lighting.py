@@ -131,6 +131,15 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
         elif mode == "phong":
             normal, short = _phong_vector(gbuf, ctx)
             diagnostics["short_normal_fallback"] = int(short.sum())
+        elif mode == "spherical":
+            from .shading.modes import spherical_average
+
+            ft, face = mesh.faces_t, gbuf.face
+            corners = np.stack([mesh.vertex_normals[ft[k][face]] for k in range(3)])
+            normal, short = spherical_average(corners, gbuf.weights, mesh.face_normals[face])
+            if not gbuf.all_front:
+                normal *= gbuf.face_sign[face][:, None]
+            diagnostics["short_normal_fallback"] = int(short.sum())
         else:
             normal, anti = slerp_normals(gbuf, ctx)
             diagnostics["antiparallel_fallback"] = int(anti.sum())

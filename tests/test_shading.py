@@ -234,3 +234,48 @@ def test_scanline_slerp_depends_on_screen_orientation_and_phong_does_not():
     assert same.sum() > 5000
     assert angle_between(pa[same], pb[idx[same]]).max() < 1e-12
     assert angle_between(sa[same], sb[idx[same]]).max() > 5e-3
+
+
+def test_spherical_average_is_slerp_on_edges_and_orientation_free():
+    from meshshade.kernels import slerp
+    from meshshade.shading.modes import spherical_average
+
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(50, 3))
+    r = rng.normal(size=(50, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    t = rng.uniform(0, 1, 50)
+    keep = np.linalg.norm(p + r, axis=1) > 0.3                    # away from antipodal pairs
+    normals = np.stack([p, r, np.tile([0.0, 0, 1], (50, 1))])
+    weights = np.stack([1 - t, t, np.zeros(50)])
+    q, _ = spherical_average(normals, weights, p)
+    expect, _ = slerp(p, r, t, p)
+    np.testing.assert_allclose(q[keep], expect[keep], atol=1e-12)
+    # the same 90-degree camera roll that moves the scanline slerp leaves it unchanged
+    from scipy.spatial import cKDTree
+
+    from meshshade.camera import Camera
+    from meshshade.kernels import angle_between
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import shade_mesh
+
+    v = np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0.0]])
+    nv = np.array([[np.sin(-0.5), 0, np.cos(0.5)], [np.sin(0.5), 0, np.cos(0.5)], [0, np.sin(0.6), np.cos(0.6)]])
+    mesh = Mesh(v, np.array([[0, 1, 2]]), nv)
+    outs = []
+    for up in ((0, 1, 0), (1, 0, 0)):
+        cam = Camera("orthographic", eye=(0, 0, 5), target=(0, 0, 0), up=up, size=(120, 120), height=3.0,
+                     near=0.0, far=10.0)
+        o = shade_mesh(mesh, cam, (0, 0, 1), ("spherical",), may_cull=False, want_normals=True)
+        outs.append((o.gbuffer.weights.T, o.modes["spherical"].normal))
+    d, idx = cKDTree(outs[1][0]).query(outs[0][0])
+    same = d < 1e-12
+    assert same.sum() > 1000
+    assert angle_between(outs[0][1][same], outs[1][1][idx[same]]).max() < 1e-12
+
+
+def test_spherical_mode_scores_like_slerp_on_the_sphere():
+    r = render(RenderRequest(shape="sphere", facets=16, size=(128, 128), modes=("slerp", "spherical")))
+    assert abs(r.scores["spherical"].psnr_surface - r.scores["slerp"].psnr_surface) < 0.5
+    assert np.all(np.isfinite(r.modes["spherical"].image))

@@ -120,6 +120,9 @@ register("phong", {"vertex-dot-light", "face-gram"}, True, "shade_phong",
          "Phong normal interpolation: components interpolated, then renormalised")
 register("slerp", {"vertex-dot-light", "face-gram", "edge-angles"}, True, "shade_slerp",
          "equal-angle interpolation, scanline form (edges, then span)")
+register("spherical", {"face-normals"}, True, "shade_spherical",
+         "equal-angle interpolation as the spherical weighted average (Buss & Fillmore 2001), "
+         "independent of the triangle's orientation on screen")
 
 
 def mode_names() -> list[str]:

@@ -473,3 +473,60 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
         hard_parts.append(hard + lo)
     hard = np.concatenate(hard_parts) if hard_parts else np.zeros(0, dtype=np.intp)
     return _finish_fast("slerp", gbuf, ctx, values, hard, slerp_normals, "antiparallel_fallback")
+
+
+# ------------------------------------------------------------------ spherical average
+#: Fixed-point iterations of the spherical average; Buss & Fillmore report 3 to 20.
+SPHERICAL_ITERATIONS = 12
+
+
+def spherical_average(normals: np.ndarray, weights: np.ndarray, fallback: np.ndarray,
+                      iterations: int = SPHERICAL_ITERATIONS):
+    """Weighted spherical average of unit vectors (Buss & Fillmore, "Spherical averages and
+    applications to spherical splines and interpolation", ACM TOG 2001).
+
+    Starting from the normalised lerp, iterate q <- exp_q(sum_k w_k log_q(n_k)); for two
+    vectors this is exactly slerp, and it depends only on the weights, not on how the
+    triangle lies on screen.
+
+    Parameters
+    ----------
+    normals : (3, n, 3) float64 unit vectors; weights : (3, n) float64; fallback : (n, 3).
+
+    Returns
+    -------
+    q : (n, 3) float64 unit; short : (n,) bool, where the starting lerp had no direction.
+    """
+    from ..kernels import angle_between
+
+    lerp = np.einsum("kn,knd->nd", weights, normals)
+    q, short = normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
+    for _ in range(iterations):
+        step = np.zeros_like(q)
+        for k in range(3):
+            nk = normals[k]
+            perp = nk - np.einsum("ij,ij->i", nk, q)[:, None] * q         # tangent part at q
+            theta = angle_between(q, nk)
+            unit, bad = normalize(perp)
+            step += (weights[k] * np.where(bad, 0.0, theta))[:, None] * unit
+        length = np.linalg.norm(step, axis=1)
+        unit, bad = normalize(step)
+        q = np.cos(length)[:, None] * q + np.where(bad[:, None], 0.0, np.sin(length)[:, None] * unit)
+        q, _ = normalize(q, fallback=fallback)
+        if float(length.max(initial=0.0)) < 1e-15:
+            break
+    return q, short
+
+
+def shade_spherical(gbuf, ctx) -> ModeResult:
+    """The spherical weighted average of the vertex normals (Buss & Fillmore 2001): an
+    equal-angle interpolation that, unlike the scanline ``slerp``, does not depend on the
+    triangle's orientation on screen. Explicit vectors at every pixel: slower than slerp."""
+    vn, ft, face = ctx.vertex_normals, ctx.mesh.faces_t, gbuf.face
+    corners = np.stack([vn[ft[k][face]] for k in range(3)])
+    n, short = spherical_average(corners, gbuf.weights, ctx.mesh.face_normals[face])
+    if not gbuf.all_front:
+        n *= gbuf.face_sign[face][:, None]
+    values = np.maximum(n @ ctx.light, 0.0)
+    return _finish("spherical", gbuf, values, n if ctx.want_normals else None,
+                   short_normal_fallback=int(short.sum()))
