@@ -118,7 +118,7 @@ register("gouraud-signed", {"vertex-light"}, False, "shade_gouraud_signed",
          "the article's Gouraud: unclipped N.L interpolated, clipped per pixel")
 register("phong", {"vertex-dot-light", "face-gram"}, True, "shade_phong",
          "Phong normal interpolation: components interpolated, then renormalised")
-register("slerp", {"vertex-dot-light", "face-gram", "edge-angles"}, True, "shade_slerp",
+register("slerp", {"vertex-dot-light", "edge-angles"}, True, "shade_slerp",
          "equal-angle interpolation, scanline form (edges, then span)")
 register("spherical", {"face-normals"}, True, "shade_spherical",
          "equal-angle interpolation as the spherical weighted average (Buss & Fillmore 2001), "

@@ -17,8 +17,8 @@ N . L, and N . L is *linear* in the interpolated normal:
   corner-normal dot products. Pixels whose lerped normal is short (s < 0.1,
   where that squared length loses digits) take the explicit vector path.
 * slerp: a slerp of unit vectors is the combination c0 P + c1 R, so its
-  N . L is c0 (P . L) + c1 (R . L), and the angle between the two edge
-  normals of a span follows from the same per-face dot products. The edge
+  N . L is c0 (P . L) + c1 (R . L); the angle between the two edge normals of
+  a span is Kahan's atan2 form on those normals. The edge
   slerps are constant along a span, so they are evaluated once per visible
   span (a run of pixels of one face on one row); only the span slerp is per
   pixel. Nearly antiparallel ends take the explicit vector path.
@@ -33,7 +33,7 @@ from __future__ import annotations
 import numexpr as ne
 import numpy as np
 
-from ..kernels import normalize, slerp
+from ..kernels import angle_between, normalize, slerp
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
@@ -399,7 +399,7 @@ def _slerp_chunk(gbuf, ctx, lo, hi):
         q_short = (1 - v) * q[vA] + v * q[vC]
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
     # per-mesh pair tables are indexed by the corner opposite the pair: 3 - i - j
-    ang, g = mesh.edge_angles, mesh.gram
+    ang = mesh.edge_angles
     cos_e, isin_e = mesh.edge_trig
     p_long, p_short = 3 - oT - oB, 3 - oA - oC
     th_long, th_short = ang[p_long, rf], ang[p_short, rf]
@@ -412,17 +412,14 @@ def _slerp_chunk(gbuf, ctx, lo, hi):
         sign = gbuf.face_sign[rf]
         i_long *= sign
         i_short *= sign
-    # cos of the span angle: N_long . N_short from the corner-normal dot products
-    # above the middle corner A = T (N_T . N_A = 1); below it C = B (N_B . N_C = 1)
-    g_ta = np.where(upper, 1.0, g[3 - oT - oM, rf])
-    g_bc = np.where(upper, g[3 - oB - oM, rf], 1.0)
-    cos_s = (a0 * b0 * g_ta + a0 * b1 * g[3 - oT - oC, rf]
-             + a1 * b0 * g[3 - oB - oA, rf] + a1 * b1 * g_bc)
-    np.clip(cos_s, -1.0, 1.0, out=cos_s)
-    th_s = np.arccos(cos_s)
-    # sin(theta_s) through the same half-angle form as the numerators, so their
-    # ratio stays exact to first order even where acos has lost digits near 0
-    sin_s, _ = _sin_cos(th_s)
+    # the span angle between the two edge normals, by Kahan's 2 atan2(|P - R|, |P + R|)
+    # on the edge normals themselves (per run): acos of their dot product would lose every
+    # digit below ~1e-8 rad and the antiparallel test below would be blurred to ~1e-8
+    vn = ctx.vertex_normals
+    n_long = a0[:, None] * vn[vT] + a1[:, None] * vn[vB]
+    n_short = b0[:, None] * vn[vA] + b1[:, None] * vn[vC]
+    th_s = angle_between(n_long, n_short)
+    sin_s, cos_s = _sin_cos(th_s)
     inv_sin_s = np.divide(1.0, sin_s, out=np.zeros_like(sin_s), where=sin_s > 0)
     width = x_short - x_long
     inv_width = np.divide(1.0, width, out=np.zeros_like(width), where=width != 0)
@@ -497,7 +494,6 @@ def spherical_average(normals: np.ndarray, weights: np.ndarray, fallback: np.nda
     -------
     q : (n, 3) float64 unit; short : (n,) bool, where the starting lerp had no direction.
     """
-    from ..kernels import angle_between
 
     lerp = np.einsum("kn,knd->nd", weights, normals)
     q, short = normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
