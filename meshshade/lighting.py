@@ -26,7 +26,7 @@ def _dot(a, b):
 
 
 def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarray | None, effects,
-               signed_diffuse: bool = False):
+               parts: bool = False):
     """Intensity at points with unit ``normals`` (n, 3).
 
     Parameters
@@ -35,15 +35,17 @@ def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarr
     positions : (n, 3) float64 or None (needed for point lights)
     view : (n, 3) or (3,) float64 unit vectors toward the eye, or None (needed for specular)
     effects : meshshade.scene.Effects
-    signed_diffuse : also return the unclipped diffuse sum (for the article's Gouraud)
+    parts : also return the diffuse part clipped per light and unclipped (the article's
+        Gouraud interpolates the unclipped one and clips after)
 
     Returns
     -------
-    intensity : (n,) float64 [, diffuse_unclipped : (n,) float64]
+    intensity : (n,) float64 [, diffuse_clipped : (n,) float64, diffuse_unclipped : (n,) float64]
     """
     n = normals
     m = effects.material
     total = np.full(len(n), float(m.ambient))
+    clipped = np.zeros(len(n))
     unclipped = np.zeros(len(n))
     if view is not None:
         view = np.broadcast_to(view, n.shape)
@@ -58,7 +60,9 @@ def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarr
         ndl = _dot(n, ldir)
         unclipped += atten * m.kd * ndl
         lit = ndl > 0
-        term = m.kd * np.maximum(ndl, 0.0)
+        diffuse = m.kd * np.maximum(ndl, 0.0)
+        clipped += atten * diffuse
+        term = diffuse
         if m.specular is not None:
             sp = m.specular
             if sp.model == "phong":
@@ -69,12 +73,12 @@ def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarr
                 c = _dot(n, h)
             term = term + np.where(lit, sp.ks * np.maximum(c, 0.0) ** sp.exponent, 0.0)
         total += atten * term
-    if signed_diffuse:
-        return total, unclipped
+    if parts:
+        return total, clipped, unclipped
     return total
 
 
-def _view_vectors(camera, positions, n):
+def _view_vectors(camera, positions):
     """Unit vectors toward the eye: per point (perspective) or constant (orthographic)."""
     if camera.projection == "orthographic":
         _, _, f = camera.basis()
@@ -100,10 +104,10 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
     diagnostics = {}
     if mode in ("gouraud", "gouraud-signed"):
         vn, vp = mesh.vertex_normals, mesh.vertices
-        view = _view_vectors(camera, vp, len(vp)) if effects.material.specular is not None else None
+        view = _view_vectors(camera, vp) if effects.material.specular is not None else None
         tables = {}
         for sign in ((1.0,) if gbuf.all_front else (1.0, -1.0)):
-            tables[sign] = illuminate(vn * sign, vp, view, effects, signed_diffuse=True)
+            tables[sign] = illuminate(vn * sign, vp, view, effects, parts=True)
         c = gbuf.corners
         sign = np.ones(gbuf.face.size) if gbuf.all_front else gbuf.face_sign[gbuf.face]
 
@@ -118,9 +122,7 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
         total = interp(0)
         if mode == "gouraud-signed":
             # the article's form: the diffuse part is interpolated unclipped and clipped after
-            diffuse_unclipped = interp(1)
-            diffuse_clipped_interp = _interp_clipped_diffuse(gbuf, mesh, tables, sign, effects)
-            total = total - diffuse_clipped_interp + np.maximum(diffuse_unclipped, 0.0)
+            total = total - interp(1) + np.maximum(interp(2), 0.0)
         values = total
         normal = None
     else:
@@ -132,13 +134,9 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
             normal, short = _phong_vector(gbuf, ctx)
             diagnostics["short_normal_fallback"] = int(short.sum())
         elif mode == "spherical":
-            from .shading.modes import spherical_average
+            from .shading.modes import spherical_normals
 
-            ft, face = mesh.faces_t, gbuf.face
-            corners = np.stack([mesh.vertex_normals[ft[k][face]] for k in range(3)])
-            normal, short = spherical_average(corners, gbuf.weights, mesh.face_normals[face])
-            if not gbuf.all_front:
-                normal *= gbuf.face_sign[face][:, None]
+            normal, short = spherical_normals(gbuf, ctx)
             diagnostics["short_normal_fallback"] = int(short.sum())
         else:
             normal, anti = slerp_normals(gbuf, ctx)
@@ -148,21 +146,7 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
             c = gbuf.corners
             v = mesh.vertices
             pos = w[0][:, None] * v[c[0]] + w[1][:, None] * v[c[1]] + w[2][:, None] * v[c[2]]
-        view = _view_vectors(camera, pos, gbuf.face.size) if effects.material.specular is not None else None
+        view = _view_vectors(camera, pos) if effects.material.specular is not None else None
         values = illuminate(normal, pos, view, effects)
     return ModeResult(name=mode, image=gbuf.scatter(values), values=values,
                       normal=normal if ctx.want_normals else None, diagnostics=diagnostics)
-
-
-def _interp_clipped_diffuse(gbuf, mesh, tables, sign, effects):
-    """The interpolated per-vertex *clipped* diffuse part, to swap for the signed one."""
-    from dataclasses import replace
-
-    diffuse_only = replace(effects, material=replace(effects.material, ambient=0.0, specular=None))
-    c, w = gbuf.corners, gbuf.weights
-    out = np.zeros(gbuf.face.size)
-    for s_val in tables:
-        tab = illuminate(mesh.vertex_normals * s_val, mesh.vertices, None, diffuse_only)
-        sel = sign == s_val
-        out[sel] = w[0][sel] * tab[c[0][sel]] + w[1][sel] * tab[c[1][sel]] + w[2][sel] * tab[c[2][sel]]
-    return out

@@ -156,14 +156,12 @@ def gouraud_clipped(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray
     -------
     (n,) float64
     """
-    c = np.maximum(corner_light, 0.0)
-    return weights[0] * c[0] + weights[1] * c[1] + weights[2] * c[2]
+    return _interp(weights, np.maximum(corner_light, 0.0))
 
 
 def gouraud_signed(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """The article's Gouraud per pixel: max(0, sum_k w_k I_k). Shapes as ``gouraud_clipped``."""
-    return np.maximum(weights[0] * corner_light[0] + weights[1] * corner_light[1]
-                      + weights[2] * corner_light[2], 0.0)
+    return _interp(weights, corner_light, clip=True)
 
 
 def shade_gouraud(gbuf, ctx) -> ModeResult:
@@ -208,16 +206,31 @@ def phong_normal(corner_normals: np.ndarray, weights: np.ndarray, fallback: np.n
     return normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
 
 
+def _corner_normals(gbuf, ctx, idx=None):
+    """(3, k, 3) vertex normals at the corners of pixels ``idx`` (all: the G-buffer's shared
+    corner gather; a few: gathered for those alone)."""
+    vn = ctx.vertex_normals
+    if idx is None:
+        c = gbuf.corners
+        return np.stack([vn[c[k]] for k in range(3)])
+    ft, face = ctx.mesh.faces_t, gbuf.face[idx]
+    return np.stack([vn[ft[k][face]] for k in range(3)])
+
+
+def _toward_viewer(gbuf, normals, idx=None):
+    """Flip normals (k, 3) of pixels on back-facing triangles, in place; returns them."""
+    if not gbuf.all_front:
+        face = gbuf.face if idx is None else gbuf.face[idx]
+        normals *= gbuf.face_sign[face][:, None]
+    return normals
+
+
 def _phong_vector(gbuf, ctx, idx=None):
     """Explicit Phong normals (k, 3) for pixels ``idx`` (all when None), flipped on back faces."""
     sel = slice(None) if idx is None else idx
-    face = gbuf.face[sel]
-    vn, ft = ctx.vertex_normals, ctx.mesh.faces_t
-    corners = np.stack([vn[ft[k][face]] for k in range(3)])
-    n, short = phong_normal(corners, gbuf.weights[:, sel], ctx.mesh.face_normals[face])
-    if not gbuf.all_front:
-        n *= gbuf.face_sign[face][:, None]
-    return n, short
+    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), gbuf.weights[:, sel],
+                            ctx.mesh.face_normals[gbuf.face[sel]])
+    return _toward_viewer(gbuf, n, idx), short
 
 
 def shade_phong(gbuf, ctx) -> ModeResult:
@@ -317,9 +330,7 @@ def slerp_normals(gbuf, ctx, idx=None):
     n_long, a1 = slerp(vn[ends[0]], vn[ends[1]], u, fb)
     n_short, a2 = slerp(vn[ends[2]], vn[ends[3]], v, fb)
     n, a3 = slerp(n_long, n_short, s, fb)
-    if not gbuf.all_front:
-        n *= gbuf.face_sign[face][:, None]
-    return n, a1 | a2 | a3
+    return _toward_viewer(gbuf, n, idx), a1 | a2 | a3
 
 
 def _sin_cos(x):
@@ -514,15 +525,18 @@ def spherical_average(normals: np.ndarray, weights: np.ndarray, fallback: np.nda
     return q, short
 
 
+def spherical_normals(gbuf, ctx):
+    """Spherical-average normals (n, 3) at every covered pixel, flipped on back faces, and
+    a (n,) bool of pixels whose starting lerp had no direction."""
+    n, short = spherical_average(_corner_normals(gbuf, ctx), gbuf.weights, ctx.mesh.face_normals[gbuf.face])
+    return _toward_viewer(gbuf, n), short
+
+
 def shade_spherical(gbuf, ctx) -> ModeResult:
     """The spherical weighted average of the vertex normals (Buss & Fillmore 2001): an
     equal-angle interpolation that, unlike the scanline ``slerp``, does not depend on the
     triangle's orientation on screen. Explicit vectors at every pixel: slower than slerp."""
-    vn, ft, face = ctx.vertex_normals, ctx.mesh.faces_t, gbuf.face
-    corners = np.stack([vn[ft[k][face]] for k in range(3)])
-    n, short = spherical_average(corners, gbuf.weights, ctx.mesh.face_normals[face])
-    if not gbuf.all_front:
-        n *= gbuf.face_sign[face][:, None]
+    n, short = spherical_normals(gbuf, ctx)
     values = np.maximum(n @ ctx.light, 0.0)
     return _finish("spherical", gbuf, values, n if ctx.want_normals else None,
                    short_normal_fallback=int(short.sum()))
