@@ -234,15 +234,25 @@ def _run_render(req, out_dir, as_json, explain):
         click.echo(json.dumps(doc, indent=2, allow_nan=False))
 
 
-def _int_list(name: str, text: str) -> tuple[int, ...]:
+def _number_list(name: str, text: str, kind, example: str) -> tuple:
+    """Parse "a,b,c" into numbers of ``kind`` (int or float)."""
+    what = "integers" if kind is int else "numbers"
     try:
-        vals = tuple(int(p) for p in text.split(",") if p.strip())
+        return tuple(kind(p) for p in text.split(",") if p.strip())
     except ValueError:
-        raise click.BadParameter(f"expected comma-separated integers like 4,8,16, got {text!r}",
+        raise click.BadParameter(f"expected comma-separated {what} like {example}, got {text!r}",
                                  param_hint=name) from None
+
+
+def _int_list(name: str, text: str) -> tuple[int, ...]:
+    vals = _number_list(name, text, int, "4,8,16")
     if not vals:
         raise click.BadParameter(f"expected at least one integer, got {text!r}", param_hint=name)
     return vals
+
+
+def _float_list(name: str, text: str) -> tuple[float, ...]:
+    return _number_list(name, text, float, "30,40,50")
 
 
 @main.command()
@@ -393,15 +403,6 @@ def profile(shape, facets, out_dir):
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     _log(f"wrote {len(out['files'])} files to {out_dir}/ (open profile.html)")
-
-
-def _float_list(name: str, text: str) -> tuple[float, ...]:
-    try:
-        vals = tuple(float(p) for p in text.split(",") if p.strip())
-    except ValueError:
-        raise click.BadParameter(f"expected comma-separated numbers like 30,40,50, got {text!r}",
-                                 param_hint=name) from None
-    return vals
 
 
 @main.command()

@@ -86,8 +86,9 @@ def _check_binary_stl(p: Path) -> None:
     """A binary STL records its triangle count; a file shorter than that is truncated."""
     size = p.stat().st_size
     with open(p, "rb") as fh:
-        head = fh.read(84)
-    if head[:5].lower() == b"solid" and b"facet" in open(p, "rb").read(4096):
+        start = fh.read(4096)
+    head = start[:84]
+    if head[:5].lower() == b"solid" and b"facet" in start:
         return                                         # ASCII STL
     if len(head) < 84:
         raise MeshLoadError(f"{p}: {size} bytes is shorter than a binary STL header (84); the file is truncated")

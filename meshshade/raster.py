@@ -133,12 +133,10 @@ class GBuffer:
 
     @cached_property
     def depth(self) -> np.ndarray:
+        # the weights are perspective-correct when the camera is, so view depth
+        # interpolates linearly with them in both projections
         w, c = self.weights, self.corners
-        if self.perspective:
-            # weights are perspective-correct, so depth interpolates linearly with them
-            d = w[0] * self.view_depth[c[0]] + w[1] * self.view_depth[c[1]] + w[2] * self.view_depth[c[2]]
-        else:
-            d = w[0] * self.view_depth[c[0]] + w[1] * self.view_depth[c[1]] + w[2] * self.view_depth[c[2]]
+        d = w[0] * self.view_depth[c[0]] + w[1] * self.view_depth[c[1]] + w[2] * self.view_depth[c[2]]
         out = np.full(self.size[0] * self.size[1], np.inf, dtype=np.float32)
         out[self.pixel] = d
         return out.reshape(self.shape)
