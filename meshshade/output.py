@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_outputs", "metrics_document", "srgb_encode", "to_json_safe", "SCHEMA_VERSION"]
+__all__ = ["write_outputs", "metrics_document", "srgb_encode", "to_json_safe", "new_figure", "save_figure",
+           "SCHEMA_VERSION"]
 
 SCHEMA_VERSION = 1
 _LIBRARIES = ("numpy", "scipy", "trimesh", "scikit-image", "OpenImageIO", "matplotlib", "pyvista", "click")
@@ -91,6 +92,30 @@ def write_png(path: Path, image: np.ndarray) -> None:
     _write_oiio(path, srgb_encode(image), ("Y",), oiio.UINT8)
 
 
+def new_figure(width: float, height: float):
+    """A matplotlib figure on the Agg canvas (the object API: no pyplot global state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig, directory: Path, name: str) -> bytes:
+    """Write ``name.png`` and ``name.svg`` into ``directory`` atomically; return the PNG bytes."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    png = buf.getvalue()
+    with _atomic(Path(directory) / f"{name}.png") as tmp:
+        tmp.write_bytes(png)
+    with _atomic(Path(directory) / f"{name}.svg") as tmp:
+        fig.savefig(tmp, format="svg", bbox_inches="tight")
+    return png
+
+
 def write_error_images(out_dir: Path, errors: dict, surface_mask: np.ndarray, mismatch: np.ndarray) -> list[str]:
     """Colour-mapped |mode - reference|, one PNG per mode, all on one scale.
 
@@ -100,17 +125,14 @@ def write_error_images(out_dir: Path, errors: dict, surface_mask: np.ndarray, mi
     only one of the mesh and the true surface (the silhouette mismatch, an
     O(1) error of coverage rather than of shading) are drawn magenta.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import PowerNorm
-    from matplotlib.figure import Figure
 
     vmax = max((float(np.max(e[surface_mask])) if surface_mask.any() else 0.0) for e in errors.values())
     vmax = vmax if vmax > 0 else 1e-12
     written = []
     h, w = surface_mask.shape
     for name, err in errors.items():
-        fig = Figure(figsize=(6.4, 6.4 * h / w * 0.85 + 0.6), dpi=100)
-        FigureCanvasAgg(fig)
+        fig = new_figure(6.4, 6.4 * h / w * 0.85 + 0.6)
         ax = fig.add_axes((0.03, 0.08, 0.78, 0.84))
         img = np.ma.masked_where(~surface_mask, err)
         ax.set_facecolor("0.25")

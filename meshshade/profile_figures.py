@@ -40,21 +40,16 @@ def implied_curves(profile, mode):
 
 
 def _fig(w, h):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from .output import new_figure
 
-    fig = Figure(figsize=(w, h), dpi=100)
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(w, h)
 
 
 def _save(fig, out: Path, name: str, written: list) -> str:
-    from .output import _atomic
+    from .output import save_figure
 
-    for ext in ("png", "svg"):
-        with _atomic(out / f"{name}.{ext}") as tmp:
-            fig.savefig(tmp, format=ext, bbox_inches="tight")
-        written.append(f"{name}.{ext}")
+    save_figure(fig, out, name)
+    written += [f"{name}.png", f"{name}.svg"]
     return f"{name}.png"
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import json
 import math
 import platform
@@ -89,28 +88,16 @@ def _mean_psnr(values) -> float:
 
 
 def _figure(width=6.4, height=4.0):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from .output import new_figure
 
-    fig = Figure(figsize=(width, height), dpi=100)
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(width, height)
 
 
 def _save(fig, figdir: Path, name: str) -> str:
     """Save PNG and SVG under figures/ and return the PNG as a data URI."""
-    from .output import _atomic
+    from .output import save_figure
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
-    png = buf.getvalue()
-    for ext, data in (("png", png), ("svg", None)):
-        with _atomic(figdir / f"{name}.{ext}") as tmp:
-            if data is None:
-                fig.savefig(tmp, format="svg", bbox_inches="tight")
-            else:
-                tmp.write_bytes(data)
-    return "data:image/png;base64," + base64.b64encode(png).decode()
+    return "data:image/png;base64," + base64.b64encode(save_figure(fig, figdir, name)).decode()
 
 
 def _group(rows, key):
