@@ -187,7 +187,8 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
     normals[start] = np.asarray(start_normal, dtype=np.float64) / np.linalg.norm(start_normal)
     z[start] = start_height
     angle = lambda v: math.atan2(v[0], v[1])  # noqa: E731  (angle of a normal from +z)
-    theta = np.arccos(i)
+    side_of = lambda v: math.copysign(1.0, angle(v) - angle(light_v))  # noqa: E731  (which side of L)
+    theta = np.arccos(i)                          # acos of an intensity (not of two normals): fine
     for direction in (1, -1):
         prev2 = None
         k = start
@@ -210,7 +211,6 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
                 # I = 1 at a vertex, so the continuation predicted one step ahead never reaches L
                 prev_theta = theta[k]
                 before = theta[k - direction] if 0 <= k - direction < n and prev2 is not None else None
-                side_of = lambda v: math.copysign(1.0, angle(v) - angle(light_v))  # noqa: E731
                 turning = before is not None and prev_theta < before and theta[nxt] > prev_theta
                 already_crossed = prev2 is not None and side_of(prev2) != side_of(prev)
                 if turning and flags[k] == 0 and not already_crossed and side_of(cand) == side_of(prev):
