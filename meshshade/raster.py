@@ -25,7 +25,7 @@ from functools import cached_property
 import numexpr as ne
 import numpy as np
 
-__all__ = ["GBuffer", "rasterize", "fragments", "RasterStats"]
+__all__ = ["GBuffer", "Runs", "rasterize", "fragments", "RasterStats"]
 
 _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 _LOW32 = np.uint64(0xFFFFFFFF)
@@ -48,35 +48,103 @@ class RasterStats:
     fragments: int
 
 
+@dataclass(frozen=True)
+class _FaceSetup:
+    """Per-face raster set-up, float64: corner coordinates (3, F) and doubled signed area."""
+
+    x: np.ndarray
+    y: np.ndarray
+    area2: np.ndarray
+
+    @cached_property
+    def planes(self) -> np.ndarray:
+        """(4, F) float64: screen-space gradients (a1, b1, a2, b2) of the barycentric
+        weights w1, w2, i.e. w_k(p) = a_k (p_x - x_0) + b_k (p_y - y_0), relative to
+        corner 0 (NUMERICS.md: float64 set-up relative to one vertex). Degenerate faces
+        get non-finite values; they never win a pixel."""
+        x, y = self.x, self.y
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / self.area2
+            return np.stack([(y[2] - y[0]) * inv, -(x[2] - x[0]) * inv, -(y[1] - y[0]) * inv,
+                             (x[1] - x[0]) * inv])
+
+
+@dataclass(frozen=True, eq=False)
+class Runs:
+    """The covered pixels as runs: maximal stretches of consecutive columns of one row
+    drawn by one face (a triangle is convex, so a visible span is split only where
+    another face occludes part of it).
+
+    Everything that is linear in screen space along a row is evaluated once per run
+    and expanded as ``v0 + dv * offset``: constant-stride fill instead of per-pixel
+    gathers (PERFORMANCE.md, "run-length gathers").
+
+    Attributes
+    ----------
+    start : (R,) intp
+        Index (into the covered pixels) of each run's first pixel.
+    length : (R,) intp
+    face : (R,) intp
+        Face drawing the run.
+    row, col : (R,) intp
+        Row and first column.
+    vid : (3, R) intp
+        Vertex indices of the run's face.
+    w1, w2 : (R,) float64
+        Screen-space barycentric weights of corners 1 and 2 at the first pixel's
+        centre (corner 0 has 1 - w1 - w2).
+    dw1, dw2 : (R,) float64
+        Their change per pixel to the right.
+    offset : (n,) float64
+        Each covered pixel's column relative to its run's first column.
+    """
+
+    start: np.ndarray
+    length: np.ndarray
+    face: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    vid: np.ndarray
+    w1: np.ndarray
+    w2: np.ndarray
+    dw1: np.ndarray
+    dw2: np.ndarray
+    offset: np.ndarray
+
+    def repeat(self, per_run: np.ndarray) -> np.ndarray:
+        """(R,) per-run values -> (n,) per-pixel values, constant along each run."""
+        return np.repeat(per_run, self.length)
+
+    def expand(self, v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """Per-pixel values (n,) float64 of a quantity linear along each run:
+        ``v0 + dv * offset``, with v0, dv (R,) its value at the first pixel and its step."""
+        out = np.repeat(dv, self.length)
+        out *= self.offset
+        out += np.repeat(v0, self.length)
+        return out
+
+    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Start value and step (v0, dv), each (R,), of the screen-space interpolation
+        sum_k w_k c_k of per-run corner values c0, c1, c2 (R,)."""
+        e1, e2 = c1 - c0, c2 - c0
+        return c0 + e1 * self.w1 + e2 * self.w2, e1 * self.dw1 + e2 * self.dw2
+
+
 @dataclass(frozen=True, eq=False)
 class GBuffer:
     """Everything the shading passes need, and nothing they do not.
 
     Per-pixel fields are flat, over the ``n`` covered pixels only, sorted by
-    pixel index (structure of arrays). Image-shaped fields are (H, W) and are
-    built on first use only (the shading passes never need them).
+    pixel index (structure of arrays). Everything but ``pixel`` and ``face`` is
+    built on first use (deferred: a pass that never asks for the weights, say,
+    never pays for them).
 
     Attributes
     ----------
-    face_id : (H, W) int64, lazy
-        Triangle drawn at each pixel, -1 = background.
-    depth : (H, W) float32, lazy
-        View-space depth of the visible surface, ``inf`` for background.
-    mask : (H, W) bool, lazy
-        Coverage.
     pixel : (n,) intp
         Flat (row-major) indices of the covered pixels.
-    rows, cols : (n,) intp
-        Their row and column.
     face : (n,) intp
         Triangle per covered pixel.
-    corners : (3, n) intp, lazy
-        Vertex indices of that triangle (the fast shading passes gather
-        per-face tables by ``face`` instead).
-    weights : (3, n) float64
-        Interpolation weights of the three corners: barycentric at the pixel
-        centre, clamped to >= 0 and renormalised; perspective-correct for a
-        perspective camera.
     face_sign : (F,) float64
         +1 for front-facing triangles, -1 for back-facing ones drawn two-sided
         (their normals are flipped toward the viewer).
@@ -92,11 +160,25 @@ class GBuffer:
     stats : RasterStats
     culled : bool
         Back faces were culled (so every drawn triangle is front-facing).
+    setup : per-face raster set-up (corner positions and doubled areas).
+
+    Lazy attributes
+    ---------------
+    runs : Runs
+        The covered pixels grouped into runs of one face on one row.
+    weights : (3, n) float64
+        Interpolation weights of the three corners: barycentric at the pixel
+        centre, clamped to >= 0 and renormalised; perspective-correct for a
+        perspective camera. ``weights_at(idx)`` gives them for a subset.
+    rows, cols : (n,) intp
+    corners : (3, n) intp
+    face_id : (H, W) int64, -1 = background.
+    depth : (H, W) float32, ``inf`` for background.
+    mask : (H, W) bool
     """
 
     pixel: np.ndarray
     face: np.ndarray
-    weights: np.ndarray
     face_sign: np.ndarray
     xy: np.ndarray
     inv_w: np.ndarray
@@ -104,9 +186,8 @@ class GBuffer:
     faces: np.ndarray
     perspective: bool
     size: tuple
-    rows: np.ndarray
-    cols: np.ndarray
     stats: RasterStats
+    setup: _FaceSetup
     culled: bool = False
 
     @property
@@ -115,14 +196,32 @@ class GBuffer:
         return self.size[1], self.size[0]
 
     @cached_property
+    def faces_t(self) -> np.ndarray:
+        return np.ascontiguousarray(self.faces.T)
+
+    @cached_property
     def face_id(self) -> np.ndarray:
         out = np.full(self.size[0] * self.size[1], -1, dtype=np.int64)
         out[self.pixel] = self.face
         return out.reshape(self.shape)
 
     @cached_property
+    def rows(self) -> np.ndarray:
+        return self._divmod(self.pixel)[0]
+
+    @cached_property
+    def cols(self) -> np.ndarray:
+        return self._divmod(self.pixel)[1]
+
+    def _divmod(self, pixel):
+        width = self.size[0]
+        if width & (width - 1) == 0:                  # a power of two: shifts and masks, no division
+            return pixel >> (width.bit_length() - 1), pixel & (width - 1)
+        return np.divmod(pixel, width)
+
+    @cached_property
     def corners(self) -> np.ndarray:
-        ft = np.ascontiguousarray(self.faces.T)
+        ft = self.faces_t
         return np.stack([ft[0][self.face], ft[1][self.face], ft[2][self.face]])
 
     @cached_property
@@ -148,6 +247,95 @@ class GBuffer:
             return True
         return bool(np.all(self.face_sign[self.face] > 0))
 
+    @cached_property
+    def runs(self) -> Runs:
+        pixel, face = self.pixel, self.face
+        n = pixel.size
+        width, height = self.size
+        start = np.ones(n, dtype=bool)
+        if n > 1:
+            np.not_equal(face[1:], face[:-1], out=start[1:])
+            start[1:] |= (pixel[1:] - pixel[:-1]) != 1           # a gap, or a row change
+            # a row's first covered pixel may directly follow the last one of the row above
+            first_of_row = np.searchsorted(pixel, np.arange(height) * width)
+            start[first_of_row[first_of_row < n]] = True
+        first = np.flatnonzero(start)
+        length = np.diff(first, append=n)
+        rface = face[first]
+        row, col = self._divmod(pixel[first])
+        ft = self.faces_t
+        vid = np.stack([ft[0][rface], ft[1][rface], ft[2][rface]])
+        # barycentric weights at the first pixel's centre from the per-face planes,
+        # the same formula as ``weights_at``, relative to corner 0
+        a1, b1, a2, b2 = self.setup.planes[:, rface]
+        qx = col + (0.5 - self.setup.x[0][rface])
+        qy = row + (0.5 - self.setup.y[0][rface])
+        offset = np.arange(n, dtype=np.float64)
+        offset -= np.repeat(first.astype(np.float64), length)
+        return Runs(start=first, length=length, face=rface, row=row, col=col, vid=vid,
+                    w1=a1 * qx + b1 * qy, w2=a2 * qx + b2 * qy, dw1=a1, dw2=a2, offset=offset)
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        return self.weights_at(None)
+
+    def weights_at(self, idx: np.ndarray | None) -> np.ndarray:
+        """Interpolation weights (3, k) float64 of the covered pixels ``idx`` (all when None).
+
+        Barycentric at the pixel centre from the per-face planes, clamped to >= 0
+        and renormalised (NUMERICS.md), then made perspective-correct for a
+        perspective camera.
+        """
+        sel = slice(None) if idx is None else idx
+        face, rows, cols = self.face[sel], self.rows[sel], self.cols[sel]
+        s = self.setup
+        a1, b1, a2, b2 = (p[face] for p in s.planes)
+        env = {"a1": a1, "b1": b1, "a2": a2, "b2": b2,
+               "qx": cols + (0.5 - s.x[0][face]), "qy": rows + (0.5 - s.y[0][face])}
+        weights = np.empty((3, face.size))
+        ne.evaluate("a1 * qx + b1 * qy", local_dict=env, out=weights[1])
+        ne.evaluate("a2 * qx + b2 * qy", local_dict=env, out=weights[2])
+        w = {"w0": weights[0], "w1": weights[1], "w2": weights[2]}
+        ne.evaluate("1.0 - w1 - w2", local_dict=w, out=weights[0])
+        # clamp and renormalise; only pixels with a negative weight need it
+        if face.size and weights.min() < 0:
+            low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)", local_dict=w))
+            wl = np.maximum(weights[:, low], 0.0)
+            weights[:, low] = wl / wl.sum(axis=0)
+        if self.perspective:
+            # perspective-correct: weight_k / w_k, renormalised (1/w is screen-linear)
+            ft = self.faces_t
+            for k in range(3):
+                weights[k] *= self.inv_w[ft[k][face]]
+            weights /= weights.sum(axis=0)
+        return weights
+
+    @cached_property
+    def perspective_q(self) -> np.ndarray:
+        """(n,) float64: sum_k w_k / z_k with screen-space weights, the denominator of
+        perspective-correct interpolation (Heckbert & Moreton 1991); ones when orthographic."""
+        if not self.perspective:
+            return np.ones(self.face.size)
+        r = self.runs
+        q = self.inv_w
+        return r.expand(*r.lerp(q[r.vid[0]], q[r.vid[1]], q[r.vid[2]]))
+
+    def interpolate(self, values: np.ndarray) -> np.ndarray:
+        """Per-pixel interpolation (n,) float64 of per-vertex ``values`` (V,) over the
+        covered pixels, perspective-correct for a perspective camera.
+
+        Screen-linear along every run, so evaluated per run and expanded; in
+        perspective, values / z and 1 / z are screen-linear and divided per pixel.
+        """
+        r = self.runs
+        c = [values[r.vid[k]] for k in range(3)]
+        if self.perspective:
+            c = [ck * self.inv_w[r.vid[k]] for k, ck in enumerate(c)]
+            out = r.expand(*r.lerp(*c))
+            out /= self.perspective_q
+            return out
+        return r.expand(*r.lerp(*c))
+
     def scatter(self, values: np.ndarray, background: float = 0.0) -> np.ndarray:
         """Place per-pixel ``values`` (n,) or (n, k) into an (H, W) or (H, W, k) float64 image."""
         h, w = self.shape
@@ -163,15 +351,6 @@ def _edge(ax, ay, bx, by, px, py):
     with the edge's upper endpoint first, so shared edges agree bit for bit.
     """
     return (px - ax) * (by - ay) - (py - ay) * (bx - ax)
-
-
-@dataclass(frozen=True)
-class _FaceSetup:
-    """Per-face raster set-up, float64: corner coordinates (3, F) and doubled signed area."""
-
-    x: np.ndarray
-    y: np.ndarray
-    area2: np.ndarray
 
 
 def _face_setup(xy, faces_t) -> _FaceSetup:
@@ -373,39 +552,11 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
         halves[:, 0 if little else 1] = face
         np.minimum.at(zbuf, pix, key)
     pixel = np.flatnonzero(zbuf != _EMPTY)
-    if width & (width - 1) == 0:                  # a power of two: shifts and masks, no division
-        shift = width.bit_length() - 1
-        rows, cols = pixel >> shift, pixel & (width - 1)
-    else:
-        rows, cols = np.divmod(pixel, width)
     # the face id is the key's low half: read it through a uint32 view, no mask pass
     face = zbuf.view(np.uint32)[0 if little else 1::2][pixel].astype(np.intp)
-    # screen-space barycentrics at pixel centres from per-face planes, relative to corner 0 (float64)
-    area2 = setup.area2
-    with np.errstate(divide="ignore", invalid="ignore"):       # degenerate faces never win a pixel
-        inv = 1.0 / area2
-        env = {"x0": setup.x[0][face], "y0": setup.y[0][face], "col": cols, "row": rows,
-               "a1": ((setup.y[2] - setup.y[0]) * inv)[face], "b1": (-(setup.x[2] - setup.x[0]) * inv)[face],
-               "a2": (-(setup.y[1] - setup.y[0]) * inv)[face], "b2": ((setup.x[1] - setup.x[0]) * inv)[face]}
-    env["qx"] = ne.evaluate("col + (0.5 - x0)", local_dict=env)
-    env["qy"] = ne.evaluate("row + (0.5 - y0)", local_dict=env)
-    weights = np.empty((3, pixel.size))
-    ne.evaluate("a1 * qx + b1 * qy", local_dict=env, out=weights[1])
-    ne.evaluate("a2 * qx + b2 * qy", local_dict=env, out=weights[2])
-    w = {"w0": weights[0], "w1": weights[1], "w2": weights[2]}
-    ne.evaluate("1.0 - w1 - w2", local_dict=w, out=weights[0])
-    # clamp and renormalise; only pixels with a negative weight need it
-    if pixel.size and min(weights[0].min(), weights[1].min(), weights[2].min()) < 0:
-        low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)", local_dict=w))
-        wl = np.maximum(weights[:, low], 0.0)
-        weights[:, low] = wl / wl.sum(axis=0)
-    if perspective:
-        # perspective-correct: weight_k / w_k, renormalised (1/w is screen-linear)
-        for k in range(3):
-            weights[k] *= inv_w[ft[k][face]]
-        q = weights.sum(axis=0)
-        weights /= q
-    face_sign = np.where(area2 > 0, -1.0, 1.0)
-    return GBuffer(pixel=pixel, face=face, weights=weights, face_sign=face_sign,
-                   xy=xy, inv_w=inv_w, view_depth=view_depth, faces=faces, perspective=perspective,
-                   size=(width, height), rows=rows, cols=cols, stats=stats, culled=bool(cull_back))
+    # deferred: interpolation weights, runs and image-shaped fields are built by the
+    # G-buffer on first use, for the passes that ask for them
+    face_sign = np.where(setup.area2 > 0, -1.0, 1.0)
+    return GBuffer(pixel=pixel, face=face, face_sign=face_sign, xy=xy, inv_w=inv_w,
+                   view_depth=view_depth, faces=faces, perspective=perspective, size=(width, height),
+                   stats=stats, setup=setup, culled=bool(cull_back))

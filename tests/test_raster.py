@@ -146,3 +146,53 @@ def test_batches_give_the_same_image(monkeypatch):
     monkeypatch.setattr(raster, "FACE_BATCH", 7)
     monkeypatch.setattr(raster, "FRAGMENT_BATCH", 13)
     np.testing.assert_array_equal(_raster(xy, depth, faces, 40, 30).face_id, whole)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("w", [32, 37])          # a power-of-two width takes the shift path
+def test_runs_partition_pixels_into_maximal_one_face_row_spans(seed, w):
+    rng = np.random.default_rng(40 + seed)
+    h = 29
+    # overlapping triangles, so occlusion splits spans; the image edge is touched too
+    xy, depth, faces = random_dyadic_mesh(rng, w, h, n_triangles=80)
+    # behind them all, one triangle covering the whole image: its runs end at the last
+    # column and the next row's run starts at column 0, one pixel index later
+    xy = np.vstack([xy, [[-1.0, -1.0], [3.0 * w, -1.0], [-1.0, 3.0 * h]]])
+    depth = np.append(depth, [0.9999] * 3)
+    faces = np.vstack([faces, [[len(xy) - 3, len(xy) - 2, len(xy) - 1]]])
+    g = _raster(xy, depth, faces, w, h)
+    r = g.runs
+    face_id = g.face_id
+    assert r.length.sum() == g.pixel.size and np.all(r.length >= 1)
+    np.testing.assert_array_equal(r.start, np.concatenate([[0], np.cumsum(r.length)[:-1]]))
+    # every pixel of a run: same row, consecutive columns, drawn by the run's face
+    run_of = np.repeat(np.arange(r.start.size), r.length)
+    rows, cols = g.pixel // w, g.pixel % w
+    np.testing.assert_array_equal(rows, r.row[run_of])
+    np.testing.assert_array_equal(cols, r.col[run_of] + r.offset.astype(int))
+    np.testing.assert_array_equal(g.face, r.face[run_of])
+    # maximal: the pixel left of a run's first pixel is background, another face or off-image
+    left = r.col - 1
+    inside = left >= 0
+    assert np.all(face_id[r.row[inside], left[inside]] != r.face[inside])
+
+
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_run_interpolation_reproduces_the_pixel_centres(projection):
+    rng = np.random.default_rng(5)
+    w, h = 48, 40
+    xy, depth, faces = random_dyadic_mesh(rng, w, h, n_triangles=40)
+    z = rng.uniform(1.0, 4.0, len(xy))                  # view depths: perspective divides by them
+    persp = projection == "perspective"
+    g = rasterize(xy, depth, 1.0 / z if persp else np.ones(len(xy)), z, faces, (w, h), perspective=persp)
+    # screen x is linear on screen, so its plain screen-space lerp is the pixel centre ...
+    r = g.runs
+    x0, dx = r.lerp(*(xy[r.vid[k], 0] for k in range(3)))
+    np.testing.assert_allclose(r.expand(x0, dx), g.pixel % w + 0.5, atol=1e-9)
+    # ... and the perspective-correct interpolation of view depth z is the harmonic one:
+    # 1/z is screen-linear, so z = 1 / (sum_k b_k / z_k) with screen barycentrics b
+    want = 1.0 / r.expand(*r.lerp(*(1.0 / z[r.vid[k]] for k in range(3)))) if persp else \
+        np.einsum("kn,kn->n", g.weights, z[g.corners])
+    np.testing.assert_allclose(g.interpolate(z), want, rtol=1e-12)
+    # and it agrees with the per-pixel perspective-correct weights
+    np.testing.assert_allclose(g.interpolate(z), np.einsum("kn,kn->n", g.weights, z[g.corners]), rtol=1e-12)
