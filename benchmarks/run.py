@@ -65,7 +65,7 @@ def timed(fn, runs: int, warmup: int = 2) -> dict:
 def sphere_mesh(facets: int) -> Mesh:
     m = Sphere(1.0).tessellate(facets)
     mesh = Mesh(np.asarray(m.vertices), np.asarray(m.faces), np.asarray(m.vertex_normals))
-    mesh.face_normals, mesh.gram, mesh.edge_angles, mesh.closed  # per-mesh tables: once per mesh
+    mesh.face_normals, mesh.edge_angles, mesh.closed  # per-mesh tables: once per mesh
     return mesh
 
 

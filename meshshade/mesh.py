@@ -53,6 +53,11 @@ class Mesh:
         return np.ascontiguousarray(self.faces.T)
 
     @cached_property
+    def vertex_normals_t(self) -> np.ndarray:
+        """(3, V) float64, the vertex normals' components as rows (1-D gathers)."""
+        return np.ascontiguousarray(self.vertex_normals.T)
+
+    @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounding box (lo, hi), each (3,) float64."""
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
@@ -70,15 +75,6 @@ class Mesh:
         from .normals import is_closed
 
         return is_closed(self.vertices, self.faces)
-
-    @cached_property
-    def gram(self) -> np.ndarray:
-        """(3, F) float64: N_i . N_j of each face's corner normals, for the pair of
-        corners opposite corner k = 3 - i - j (the diagonal is 1 for unit normals)."""
-        n = self.vertex_normals
-        c = [n[self.faces_t[k]] for k in range(3)]
-        return np.stack([np.einsum("ij,ij->i", c[1], c[2]), np.einsum("ij,ij->i", c[0], c[2]),
-                         np.einsum("ij,ij->i", c[0], c[1])])
 
     @cached_property
     def edge_angles(self) -> np.ndarray:

@@ -242,10 +242,14 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
         stages.append(Stage("normals:file-or-angle", "the file's normals if it has them, else angle-weighted"))
     stages.append(Stage("rasterize", "every mode shades the G-buffer"))
     if request.projection == "perspective":
-        stages.append(Stage("weights:perspective", "perspective camera: perspective-correct weights"))
+        stages.append(Stage("weights:perspective", "perspective camera: perspective-correct interpolation"))
+    if not request.effects.simple:
+        needs.setdefault("weights", []).append("the scene's lighting")
     why = {"vertex-light": "Gouraud's vertex intensities, for ",
-           "vertex-dot-light": "N.L at the vertices: Duff's numerator (Phong) and the slerp's edge ends, for "}
-    for n in ("face-normals", "face-gram", "edge-angles", "vertex-light", "vertex-dot-light"):
+           "vertex-dot-light": "N.L at the vertices: Duff's numerator (Phong) and the slerp's edge ends, for ",
+           "runs": "G-buffer runs (one face, one row), set up once and expanded along the row, for ",
+           "weights": "per-pixel barycentric weights, for "}
+    for n in ("runs", "weights", "face-normals", "edge-angles", "vertex-light", "vertex-dot-light"):
         if n in needs:
             stages.append(Stage(n, why.get(n, "needed by ") + ", ".join(needs[n])))
     fx = request.effects
@@ -383,7 +387,7 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     light = np.asarray(_unit_light(light))
     needs = set().union(*(MODES[m].needs for m in modes))
     if effects is not None and not effects.simple:
-        needs |= {"face-normals"}
+        needs |= {"face-normals", "weights"}
     proj = camera.project(mesh.vertices)
     if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
         raise ValueError(
@@ -402,8 +406,13 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     diagnostics = dict(back_face_culling=bool(cull), eye_inside_closed_mesh=bool(eye_inside),
                        degenerate_faces=gbuf.stats.faces_degenerate, culled_faces=gbuf.stats.faces_culled,
                        covered_pixels=int(gbuf.pixel.size))
+    # deferred G-buffer fields, built once for every pass that reads them
+    for stage in ("runs", "weights"):
+        if stage in needs:
+            with clock(stage):
+                getattr(gbuf, stage)
     # per-mesh tables: computed on first use and cached on the mesh
-    for stage, table in (("face-normals", "face_normals"), ("face-gram", "gram"), ("edge-angles", "edge_angles")):
+    for stage, table in (("face-normals", "face_normals"), ("edge-angles", "edge_angles")):
         if stage in needs:
             with clock(stage):
                 getattr(mesh, table)

@@ -56,17 +56,20 @@ class _FaceSetup:
     y: np.ndarray
     area2: np.ndarray
 
-    @cached_property
-    def planes(self) -> np.ndarray:
-        """(4, F) float64: screen-space gradients (a1, b1, a2, b2) of the barycentric
-        weights w1, w2, i.e. w_k(p) = a_k (p_x - x_0) + b_k (p_y - y_0), relative to
-        corner 0 (NUMERICS.md: float64 set-up relative to one vertex). Degenerate faces
-        get non-finite values; they never win a pixel."""
-        x, y = self.x, self.y
+    def planes(self, face: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Barycentric planes of the faces ``face`` (k,): (a1, b1, a2, b2, x0, y0), each
+        (k,) float64, with w_k(p) = a_k (p_x - x0) + b_k (p_y - y0) for corners k = 1, 2,
+        relative to corner 0 (NUMERICS.md: float64 set-up relative to one vertex).
+
+        Built for the faces asked for only: a fine mesh has more faces than a frame
+        has runs. Degenerate faces give non-finite values; they never win a pixel.
+        """
+        x0, y0 = self.x[0][face], self.y[0][face]
+        ex1, ey1 = self.x[1][face] - x0, self.y[1][face] - y0
+        ex2, ey2 = self.x[2][face] - x0, self.y[2][face] - y0
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / self.area2
-            return np.stack([(y[2] - y[0]) * inv, -(x[2] - x[0]) * inv, -(y[1] - y[0]) * inv,
-                             (x[1] - x[0]) * inv])
+            inv = 1.0 / self.area2[face]
+            return ey2 * inv, -ex2 * inv, -ey1 * inv, ex1 * inv, x0, y0
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,8 +258,8 @@ class GBuffer:
         start = np.ones(n, dtype=bool)
         if n > 1:
             np.not_equal(face[1:], face[:-1], out=start[1:])
-            start[1:] |= (pixel[1:] - pixel[:-1]) != 1           # a gap, or a row change
-            # a row's first covered pixel may directly follow the last one of the row above
+            # every row change is at some row's first covered pixel; within a row a face's
+            # pixels are contiguous unless another face occludes some, which changes face
             first_of_row = np.searchsorted(pixel, np.arange(height) * width)
             start[first_of_row[first_of_row < n]] = True
         first = np.flatnonzero(start)
@@ -267,9 +270,9 @@ class GBuffer:
         vid = np.stack([ft[0][rface], ft[1][rface], ft[2][rface]])
         # barycentric weights at the first pixel's centre from the per-face planes,
         # the same formula as ``weights_at``, relative to corner 0
-        a1, b1, a2, b2 = self.setup.planes[:, rface]
-        qx = col + (0.5 - self.setup.x[0][rface])
-        qy = row + (0.5 - self.setup.y[0][rface])
+        a1, b1, a2, b2, x0, y0 = self.setup.planes(rface)
+        qx = col + (0.5 - x0)
+        qy = row + (0.5 - y0)
         offset = np.arange(n, dtype=np.float64)
         offset -= np.repeat(first.astype(np.float64), length)
         return Runs(start=first, length=length, face=rface, row=row, col=col, vid=vid,
@@ -288,10 +291,8 @@ class GBuffer:
         """
         sel = slice(None) if idx is None else idx
         face, rows, cols = self.face[sel], self.rows[sel], self.cols[sel]
-        s = self.setup
-        a1, b1, a2, b2 = (p[face] for p in s.planes)
-        env = {"a1": a1, "b1": b1, "a2": a2, "b2": b2,
-               "qx": cols + (0.5 - s.x[0][face]), "qy": rows + (0.5 - s.y[0][face])}
+        a1, b1, a2, b2, x0, y0 = self.setup.planes(face)
+        env = {"a1": a1, "b1": b1, "a2": a2, "b2": b2, "qx": cols + (0.5 - x0), "qy": rows + (0.5 - y0)}
         weights = np.empty((3, face.size))
         ne.evaluate("a1 * qx + b1 * qy", local_dict=env, out=weights[1])
         ne.evaluate("a2 * qx + b2 * qy", local_dict=env, out=weights[2])
@@ -320,21 +321,27 @@ class GBuffer:
         q = self.inv_w
         return r.expand(*r.lerp(q[r.vid[0]], q[r.vid[1]], q[r.vid[2]]))
 
-    def interpolate(self, values: np.ndarray) -> np.ndarray:
-        """Per-pixel interpolation (n,) float64 of per-vertex ``values`` (V,) over the
-        covered pixels, perspective-correct for a perspective camera.
+    def interpolate_runs(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
+        """Per-pixel interpolation (n,) float64 of per-run corner values c0, c1, c2 (R,),
+        perspective-correct for a perspective camera.
 
-        Screen-linear along every run, so evaluated per run and expanded; in
-        perspective, values / z and 1 / z are screen-linear and divided per pixel.
+        Screen-linear along every run, so set up once per run and expanded; in
+        perspective, value / z and 1 / z are screen-linear and divided per pixel
+        (Heckbert & Moreton 1991).
         """
         r = self.runs
-        c = [values[r.vid[k]] for k in range(3)]
         if self.perspective:
-            c = [ck * self.inv_w[r.vid[k]] for k, ck in enumerate(c)]
-            out = r.expand(*r.lerp(*c))
+            q = self.inv_w
+            out = r.expand(*r.lerp(c0 * q[r.vid[0]], c1 * q[r.vid[1]], c2 * q[r.vid[2]]))
             out /= self.perspective_q
             return out
-        return r.expand(*r.lerp(*c))
+        return r.expand(*r.lerp(c0, c1, c2))
+
+    def interpolate(self, values: np.ndarray) -> np.ndarray:
+        """Per-pixel interpolation (n,) float64 of per-vertex ``values`` (V,); see
+        ``interpolate_runs``."""
+        vid = self.runs.vid
+        return self.interpolate_runs(values[vid[0]], values[vid[1]], values[vid[2]])
 
     def scatter(self, values: np.ndarray, background: float = 0.0) -> np.ndarray:
         """Place per-pixel ``values`` (n,) or (n, k) into an (H, W) or (H, W, k) float64 image."""

@@ -133,12 +133,17 @@ def test_only_requested_modes_are_shaded():
     r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("flat",), scores=False))
     assert list(r.modes) == ["flat"]
     names = [s.name for s in r.plan]
-    for absent in ("vertex-light", "face-gram", "edge-angles", "reference", "weights:perspective",
+    for absent in ("vertex-light", "weights", "edge-angles", "reference", "weights:perspective",
                    "interpolate:normal"):
         assert absent not in names
     assert "vertex-light" not in r.time_s and r.modes["flat"].normal is None
+    # deferred: the per-pixel weights were never built, since no pass read them
+    assert "weights" not in vars(r.gbuffer) and "runs" in vars(r.gbuffer)
     r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("phong",), scores=False))
     assert "edge-angles" not in [s.name for s in r.plan] and "face-normals" not in [s.name for s in r.plan]
+    assert "weights" not in vars(r.gbuffer)
+    r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("spherical",), scores=False))
+    assert "weights" in [s.name for s in r.plan] and "weights" in vars(r.gbuffer)
 
 
 def test_registry_drives_mode_names():

@@ -51,7 +51,7 @@ class ShadeContext:
         Unit direction *toward* the light (L in the article).
     mesh : meshshade.mesh.Mesh
         Vertices, faces, unit vertex normals and their cached per-mesh tables
-        (face normals, corner-normal dot products, edge angles).
+        (face normals, edge angles).
     vertex_light : (V,) float64 or None
         Unclipped N . L per vertex; present when a mode needs it.
     want_normals : bool
@@ -111,16 +111,16 @@ def register(name: str, needs, per_pixel_normal: bool, function: str, summary: s
     MODES[name] = ModeSpec(name, frozenset(needs), per_pixel_normal, function, summary)
 
 
-register("flat", {"face-normals"}, True, "shade_flat", "the face normal, constant per face")
-register("gouraud", {"vertex-light"}, False, "shade_gouraud",
+register("flat", {"face-normals", "runs"}, True, "shade_flat", "the face normal, constant per face")
+register("gouraud", {"vertex-light", "runs"}, False, "shade_gouraud",
          "classic Gouraud: vertex intensities clipped at 0, then interpolated")
-register("gouraud-signed", {"vertex-light"}, False, "shade_gouraud_signed",
+register("gouraud-signed", {"vertex-light", "runs"}, False, "shade_gouraud_signed",
          "the article's Gouraud: unclipped N.L interpolated, clipped per pixel")
-register("phong", {"vertex-dot-light", "face-gram"}, True, "shade_phong",
+register("phong", {"vertex-dot-light", "runs"}, True, "shade_phong",
          "Phong normal interpolation: components interpolated, then renormalised")
-register("slerp", {"vertex-dot-light", "edge-angles"}, True, "shade_slerp",
+register("slerp", {"vertex-dot-light", "edge-angles", "runs"}, True, "shade_slerp",
          "equal-angle interpolation, scanline form (edges, then span)")
-register("spherical", {"face-normals"}, True, "shade_spherical",
+register("spherical", {"face-normals", "weights"}, True, "shade_spherical",
          "equal-angle interpolation as the spherical weighted average (Buss & Fillmore 2001), "
          "independent of the triangle's orientation on screen")
 

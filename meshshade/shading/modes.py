@@ -12,10 +12,11 @@ triangle (near the limb) is simply clipped at 0.
 Intensities and normals are computed separately, because an image needs only
 N . L, and N . L is *linear* in the interpolated normal:
 
-* Phong: I = (sum w_k N_k . L) / |sum w_k N_k| -- Duff's identity (1979) --
-  with |sum w_k N_k|^2 = sum_jk w_j w_k (N_j . N_k) from a per-face table of
-  corner-normal dot products. Pixels whose lerped normal is short (s < 0.1,
-  where that squared length loses digits) take the explicit vector path.
+* Phong: I = (sum w_k N_k . L) / |sum w_k N_k| -- Duff's identity (1979).
+  Along a run (one face, one row) the lerped normal is N0 + x dN, so N . L is
+  linear and |N|^2 quadratic in the pixel offset x, both set up once per run.
+  Pixels whose lerped normal is short (s < 0.1, where that squared length
+  loses digits) take the explicit vector path.
 * slerp: a slerp of unit vectors is the combination c0 P + c1 R, so its
   N . L is c0 (P . L) + c1 (R . L); the angle between the two edge normals of
   a span is Kahan's atan2 form on those normals. The edge
@@ -44,7 +45,7 @@ __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong",
 #: antiparallel vertex normals give 0/0); the face normal is used instead.
 PHONG_MIN_LENGTH = 1e-8
 
-#: Below this squared length the Gram-matrix form of |lerp|^2 loses more than
+#: Below this squared length the run-quadratic form of |lerp|^2 loses more than
 #: ~1e-14 relative accuracy, so those pixels use the explicit vector path.
 _PHONG_GRAM_MIN_S2 = 1e-2
 
@@ -88,55 +89,49 @@ def _pixel_sign(gbuf) -> np.ndarray | float:
     return 1.0 if gbuf.all_front else gbuf.face_sign[gbuf.face]
 
 
-def _corner_light(gbuf, ctx, clip=False) -> list[np.ndarray]:
-    """Unclipped (or vertex-clipped) N . L at the three corners of each covered pixel's
-    face, flipped on back faces: three (n,) arrays.
+def _run_sign(gbuf) -> np.ndarray | None:
+    """(R,) +1/-1 per run (back faces drawn two-sided are flipped), or None if all front."""
+    return None if gbuf.all_front else gbuf.face_sign[gbuf.runs.face]
 
-    With fewer faces than pixels a (3, F) per-face table is built and gathered by
-    face; with more faces than pixels (fine meshes, small images) the vertex values
-    are gathered per pixel instead, so the cost follows whichever is smaller.
-    """
-    face, ft = gbuf.face, ctx.mesh.faces_t
-    if len(gbuf.faces) <= face.size:
-        table = ctx.vertex_light[ft]
-        if not gbuf.all_front:
-            table = table * gbuf.face_sign
-        if clip:
-            table = np.maximum(table, 0.0)
-        return [table[k][face] for k in range(3)]
-    out = [ctx.vertex_light[ft[k][face]] for k in range(3)]
-    if not gbuf.all_front:
-        sign = gbuf.face_sign[face]
+
+def _run_corner_light(gbuf, ctx, clip=False) -> list[np.ndarray]:
+    """Unclipped (or vertex-clipped) N . L at the three corners of each run's face,
+    flipped on back faces: three (R,) arrays."""
+    vid = gbuf.runs.vid
+    out = [ctx.vertex_light[vid[k]] for k in range(3)]
+    sign = _run_sign(gbuf)
+    if sign is not None:
         out = [c * sign for c in out]
     return [np.maximum(c, 0.0) for c in out] if clip else out
 
 
-def _interp(weights, corners, clip=False):
-    """sum_k w_k c_k for per-pixel corner values; (n,) float64.
-
-    One fused numexpr pass (fewer bytes touched per pixel than separate NumPy
-    passes; PERFORMANCE.md).
-    """
-    env = {"w0": weights[0], "w1": weights[1], "w2": weights[2],
-           "c0": corners[0], "c1": corners[1], "c2": corners[2]}
-    expr = "w0 * c0 + w1 * c1 + w2 * c2"
-    return ne.evaluate(f"where({expr} > 0, {expr}, 0)" if clip else expr, local_dict=env)
+def _corner_light(gbuf, ctx, idx=None) -> list[np.ndarray]:
+    """Unclipped N . L at the three corners of covered pixels ``idx`` (all when None),
+    flipped on back faces: three (k,) arrays (for the explicit per-pixel paths)."""
+    face = gbuf.face if idx is None else gbuf.face[idx]
+    ft = ctx.mesh.faces_t
+    out = [ctx.vertex_light[ft[k][face]] for k in range(3)]
+    if not gbuf.all_front:
+        sign = gbuf.face_sign[face]
+        out = [c * sign for c in out]
+    return out
 
 
 # ------------------------------------------------------------------ flat
 def shade_flat(gbuf, ctx) -> ModeResult:
     """Flat shading: the unit face normal, flipped toward the viewer on back faces.
 
-    Values are constant per face: one per-face intensity, gathered.
+    Values are constant per face, so one intensity per run, repeated along it.
     """
-    fn = ctx.mesh.face_normals
-    if len(fn) <= gbuf.face.size:
-        per_face = fn @ ctx.light
-        if not gbuf.all_front:
-            per_face = per_face * gbuf.face_sign
-        values = np.maximum(per_face, 0.0)[gbuf.face]
-    else:                                                  # more faces than pixels
-        values = np.maximum((fn[gbuf.face] @ ctx.light) * _pixel_sign(gbuf), 0.0)
+    r, fn = gbuf.runs, ctx.mesh.face_normals
+    if len(fn) <= r.face.size:
+        per_run = (fn @ ctx.light)[r.face]
+    else:                                                  # more faces than runs
+        per_run = fn[r.face] @ ctx.light
+    sign = _run_sign(gbuf)
+    if sign is not None:
+        per_run *= sign
+    values = r.repeat(np.maximum(per_run, 0.0))
     normal = None
     if ctx.want_normals:
         normal = fn[gbuf.face] * np.reshape(_pixel_sign(gbuf), (-1, 1))
@@ -156,12 +151,12 @@ def gouraud_clipped(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray
     -------
     (n,) float64
     """
-    return _interp(weights, np.maximum(corner_light, 0.0))
+    return np.einsum("kn,kn->n", weights, np.maximum(corner_light, 0.0))
 
 
 def gouraud_signed(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """The article's Gouraud per pixel: max(0, sum_k w_k I_k). Shapes as ``gouraud_clipped``."""
-    return _interp(weights, corner_light, clip=True)
+    return np.maximum(np.einsum("kn,kn->n", weights, corner_light), 0.0)
 
 
 def shade_gouraud(gbuf, ctx) -> ModeResult:
@@ -171,8 +166,13 @@ def shade_gouraud(gbuf, ctx) -> ModeResult:
     in the range of its three vertex intensities. Duff's identity
     I_Phong * s = I_G holds only on faces with no clipped vertex; elsewhere
     I_Phong * s <= I_G (NUMERICS.md).
+
+    The interpolation is screen-linear along a run, so it is set up once per run
+    (``GBuffer.interpolate_runs``).
     """
-    return _finish("gouraud", gbuf, _interp(gbuf.weights, _corner_light(gbuf, ctx, clip=True)))
+    values = gbuf.interpolate_runs(*_run_corner_light(gbuf, ctx, clip=True))
+    # >= 0 in exact arithmetic; the run's plane may round a hair below at its ends
+    return _finish("gouraud", gbuf, np.maximum(values, 0.0, out=values))
 
 
 def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
@@ -182,8 +182,8 @@ def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
     (the article's sine profile "is five facets, not four"). Duff (1979):
     I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
     """
-    values = _interp(gbuf.weights, _corner_light(gbuf, ctx), clip=True)
-    return _finish("gouraud-signed", gbuf, values)
+    values = gbuf.interpolate_runs(*_run_corner_light(gbuf, ctx))
+    return _finish("gouraud-signed", gbuf, np.maximum(values, 0.0, out=values))
 
 
 # ------------------------------------------------------------------ Phong
@@ -228,31 +228,57 @@ def _toward_viewer(gbuf, normals, idx=None):
 def _phong_vector(gbuf, ctx, idx=None):
     """Explicit Phong normals (k, 3) for pixels ``idx`` (all when None), flipped on back faces."""
     sel = slice(None) if idx is None else idx
-    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), gbuf.weights[:, sel],
-                            ctx.mesh.face_normals[gbuf.face[sel]])
+    weights = gbuf.weights if idx is None else gbuf.weights_at(idx)
+    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), weights, ctx.mesh.face_normals[gbuf.face[sel]])
     return _toward_viewer(gbuf, n, idx), short
 
 
 def shade_phong(gbuf, ctx) -> ModeResult:
     """Phong normal interpolation: lerp the vertex normals, renormalise, light.
 
-    Intensities use Duff's identity, I = I_G_signed / s, with s^2 from the
-    per-face table of corner-normal dot products; pixels with s < 0.1 use the
-    explicit lerp. Where the lerped normal is shorter than ``PHONG_MIN_LENGTH``
-    (exactly antiparallel vertex normals), the face normal is used; the count
-    is in ``diagnostics["short_normal_fallback"]``.
+    Intensities use Duff's identity, I = I_G_signed / s, with s the lerped
+    normal's length. Along a run the lerped normal is N0 + x dN (x the pixel's
+    offset in the run), so per pixel N . L = D0 + x dD and s^2 = a + x (2b + c x)
+    with a = |N0|^2, b = N0 . dN, c = |dN|^2, all set up once per run. In
+    perspective, sum_k w_k N_k / z_k is screen-linear and has the same direction.
+    Pixels with s < 0.1 (where s^2 would lose digits) use the explicit lerp. Where
+    the lerped normal is shorter than ``PHONG_MIN_LENGTH`` (exactly antiparallel
+    vertex normals), the face normal is used; the count is in
+    ``diagnostics["short_normal_fallback"]``.
     """
-    w, face = gbuf.weights, gbuf.face
-    g = ctx.mesh.gram
-    d = _corner_light(gbuf, ctx)
-    env = {"w0": w[0], "w1": w[1], "w2": w[2], "g12": g[0][face], "g02": g[1][face],
-           "g01": g[2][face], "d0": d[0], "d1": d[1], "d2": d[2],
-           "m": _PHONG_GRAM_MIN_S2}
-    # s^2 = |sum w_k N_k|^2 = sum_jk w_j w_k G_jk, with G_kk = 1 for unit normals
-    s2 = ne.evaluate("w0*w0 + w1*w1 + w2*w2 + 2*(w1*w2*g12 + w0*w2*g02 + w0*w1*g01)", local_dict=env)
-    hard = np.flatnonzero(s2 < _PHONG_GRAM_MIN_S2)
-    env["s2"] = s2
-    values = ne.evaluate("(w0*d0 + w1*d1 + w2*d2) / sqrt(where(s2 > m, s2, m))", local_dict=env)
+    r = gbuf.runs
+    vid, vnt, light = r.vid, ctx.mesh.vertex_normals_t, ctx.light
+    q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
+    n0, dn = [], []
+    for axis in range(3):
+        corners = [vnt[axis][vid[k]] for k in range(3)]
+        if q is not None:
+            corners = [c * qk for c, qk in zip(corners, q)]
+        v0, dv = r.lerp(*corners)
+        n0.append(v0)
+        dn.append(dv)
+    a = n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2]
+    b2 = 2.0 * (n0[0] * dn[0] + n0[1] * dn[1] + n0[2] * dn[2])
+    c = dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2]
+    d0 = light[0] * n0[0] + light[1] * n0[1] + light[2] * n0[2]
+    dd = light[0] * dn[0] + light[1] * dn[1] + light[2] * dn[2]
+    sign = _run_sign(gbuf)
+    if sign is not None:
+        d0 *= sign
+        dd *= sign
+    values = r.expand(d0, dd)
+    # s^2 by Horner in the offset x, per pixel
+    s2 = r.repeat(c)
+    s2 *= r.offset
+    s2 += r.repeat(b2)
+    s2 *= r.offset
+    s2 += r.repeat(a)
+    threshold = _PHONG_GRAM_MIN_S2
+    if gbuf.perspective:                              # compare the true s^2 = |M|^2 / Q^2
+        threshold = _PHONG_GRAM_MIN_S2 * gbuf.perspective_q ** 2
+    hard = np.flatnonzero(s2 < threshold)
+    np.maximum(s2, threshold, out=s2)
+    values /= np.sqrt(s2, out=s2)
     return _finish_fast("phong", gbuf, ctx, values, hard, _phong_vector, "short_normal_fallback")
 
 
