@@ -34,6 +34,9 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 #: rasterizer's temporary memory whatever the mesh size (PERFORMANCE.md:
 #: batches of triangles, folded into one packed z-buffer, give the same image).
 FACE_BATCH = 1 << 18
+#: Mean run length above which per-run values are expanded with ``np.repeat``
+#: rather than gathered per pixel (``Runs.repeat``).
+_LONG_RUNS = 8
 FRAGMENT_BATCH = 1 << 21
 
 
@@ -114,16 +117,40 @@ class Runs:
     dw2: np.ndarray
     offset: np.ndarray
 
-    def repeat(self, per_run: np.ndarray) -> np.ndarray:
-        """(R,) per-run values -> (n,) per-pixel values, constant along each run."""
-        return np.repeat(per_run, self.length)
+    @cached_property
+    def run_of(self) -> np.ndarray:
+        """(n,) intp: the run of every covered pixel."""
+        return np.repeat(np.arange(self.start.size), self.length)
+
+    def repeat(self, per_run: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
+        """Per-run values (R,) -> per-pixel values (n,), constant along each run.
+
+        With ``a``, ``b``: ``per_run`` holds runs a..b only, and the result their pixels.
+        ``np.repeat`` costs per run, a gather through ``run_of`` per pixel: the first is
+        faster for long runs (coarse meshes), the second for short ones (measured here:
+        2x either way at 2048^2 on 360 and 512^2 on 40k triangles).
+        """
+        if b is None:
+            b = self.start.size
+        length = self.length[a:b]
+        if length.size and (length.sum() >= _LONG_RUNS * length.size):
+            return np.repeat(per_run, length)
+        lo = int(self.start[a]) if b > a else 0
+        idx = self.run_of[lo:lo + int(length.sum())]
+        return per_run[idx - a] if a else per_run[idx]
+
+    def pixels_of(self, runs: np.ndarray) -> np.ndarray:
+        """Indices (k,) intp of the covered pixels of the runs ``runs`` (m,), in order."""
+        length = self.length[runs]
+        first = np.cumsum(length) - length
+        return np.repeat(self.start[runs] - first, length) + np.arange(int(length.sum()), dtype=np.intp)
 
     def expand(self, v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
         """Per-pixel values (n,) float64 of a quantity linear along each run:
         ``v0 + dv * offset``, with v0, dv (R,) its value at the first pixel and its step."""
-        out = np.repeat(dv, self.length)
+        out = self.repeat(dv)
         out *= self.offset
-        out += np.repeat(v0, self.length)
+        out += self.repeat(v0)
         return out
 
     def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -380,6 +407,39 @@ def _sort3(y, x):
     return (ya, yb, yc), (xa, xb, xc)
 
 
+def _half_edges(long_left, T, M, B):
+    """Left and right bounding edges of each face's upper (above M) and lower half.
+
+    Parameters
+    ----------
+    long_left : (f,) bool, the long edge T->B bounds the spans on the left.
+    T, M, B : pairs (x, y) of (f,) float64, the corners sorted by raster y.
+
+    Returns
+    -------
+    left, right : tuples (a_x, a_y, d_x, d_y, slope) of (2f,) float64, indexed by
+        2 * face + half; a is the edge's upper endpoint, d = b - a and slope = d_x / d_y
+        (non-finite for a horizontal edge, which bounds no span).
+    """
+    def edge(a, b):
+        return a[0], a[1], b[0] - a[0], b[1] - a[1]
+
+    long = edge(T, B)
+    short = [edge(T, M), edge(M, B)]
+    out = []
+    for take_long in (long_left, ~long_left):
+        parts = []
+        for k in range(4):
+            v = np.empty(2 * long_left.size)
+            v[0::2] = np.where(take_long, long[k], short[0][k])
+            v[1::2] = np.where(take_long, long[k], short[1][k])
+            parts.append(v)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            parts.append(parts[2] / parts[3])
+        out.append(tuple(parts))
+    return out[0], out[1]
+
+
 def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull_back: bool = False,
               setup: _FaceSetup | None = None):
     """Generate fragments in bounded batches.
@@ -439,40 +499,42 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         den = area2[fid]
         gx = (ey2 * dd1 - ey1 * dd2) / den
         gy = (ex1 * dd2 - ex2 * dd1) / den
-        tri = fid
-        x, y, d = x.T, y.T, d.T                                    # (f, 3) views
         rows = j1 - j0
         total_rows = int(rows.sum())
         if total_rows == 0:
             continue
+        # ---- the bounding edges of each half (0: above M, 1: below M), per face: the
+        # long edge T->B and the short edge T->M or M->B, each from its upper endpoint
+        # a with d = b - a, so that spans gather 2f-sized tables instead of choosing per span
+        left, right = _half_edges(long_left, (xT, yT), (xM, yM), (xB, yB))
         # ---- spans: one per (triangle, row)
-        s_tri = np.repeat(np.arange(len(tri)), rows)
+        s_tri = np.repeat(np.arange(len(fid)), rows)
         first = np.cumsum(rows) - rows
-        s_row = j0[s_tri] + (np.arange(total_rows) - first[s_tri])
+        s_row = np.repeat(j0 - first, rows)
+        s_row += np.arange(total_rows)
         yc = s_row + 0.5
-        upper = yc < yM[s_tri]
-        # short edge: T->M above the middle vertex, M->B below
-        sax = np.where(upper, xT[s_tri], xM[s_tri])
-        say = np.where(upper, yT[s_tri], yM[s_tri])
-        sbx = np.where(upper, xM[s_tri], xB[s_tri])
-        sby = np.where(upper, yM[s_tri], yB[s_tri])
-        lax, lay, lbx, lby = xT[s_tri], yT[s_tri], xB[s_tri], yB[s_tri]
-        ll = long_left[s_tri]
-        Lax, Lay, Lbx, Lby = (np.where(ll, a, b) for a, b in ((lax, sax), (lay, say), (lbx, sbx), (lby, sby)))
-        Rax, Ray, Rbx, Rby = (np.where(ll, b, a) for a, b in ((lax, sax), (lay, say), (lbx, sbx), (lby, sby)))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xl = Lax + (yc - Lay) * ((Lbx - Lax) / (Lby - Lay))
-            xr = Rax + (yc - Ray) * ((Rbx - Rax) / (Rby - Ray))
+        half = 2 * s_tri
+        half += yc >= yM[s_tri]
+        Lax, Lay, Ldx, Ldy, Lk = (t[half] for t in left)
+        Rax, Ray, Rdx, Rdy, Rk = (t[half] for t in right)
+        with np.errstate(invalid="ignore"):
+            xl = Lax + (yc - Lay) * Lk
+            xr = Rax + (yc - Ray) * Rk
         xl = np.nan_to_num(xl, nan=0.0, posinf=width + 1.0, neginf=-1.0)
         xr = np.nan_to_num(xr, nan=0.0, posinf=width + 1.0, neginf=-1.0)
+        # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations
+        # as ``_edge`` (so shared edges agree bit for bit); the row term is shared by
+        # the two evaluations on each side
+        cL = (yc - Lay) * Ldx
+        cR = (yc - Ray) * Rdx
         # first inside column: centre on or right of the left edge (E >= 0)
         i0 = np.ceil(np.clip(xl, -1.0, width + 1.0) - 0.5)
-        i0 -= _edge(Lax, Lay, Lbx, Lby, i0 - 0.5, yc) >= 0         # pixel i0-1 is inside too
-        i0 += _edge(Lax, Lay, Lbx, Lby, i0 + 0.5, yc) < 0          # pixel i0 is outside
+        i0 -= ((i0 - 0.5 - Lax) * Ldy - cL) >= 0             # pixel i0-1 is inside too
+        i0 += ((i0 + 0.5 - Lax) * Ldy - cL) < 0              # pixel i0 is outside
         # first outside column: centre on or right of the right edge (E >= 0)
         i1 = np.ceil(np.clip(xr, -1.0, width + 1.0) - 0.5)
-        i1 += _edge(Rax, Ray, Rbx, Rby, i1 + 0.5, yc) < 0          # pixel i1 is still inside
-        i1 -= _edge(Rax, Ray, Rbx, Rby, i1 - 0.5, yc) >= 0         # pixel i1-1 is outside
+        i1 += ((i1 + 0.5 - Rax) * Rdy - cR) < 0              # pixel i1 is still inside
+        i1 -= ((i1 - 0.5 - Rax) * Rdy - cR) >= 0             # pixel i1-1 is outside
         i0 = np.clip(i0, 0, width).astype(np.intp)
         i1 = np.clip(i1, 0, width).astype(np.intp)
         cols = np.maximum(i1 - i0, 0)
@@ -484,7 +546,7 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         if n_total == 0:
             continue
         s_face = (fid + start)[s_tri]
-        s_d0 = (d[:, 0][s_tri] + gx[s_tri] * (i0 + 0.5 - x[:, 0][s_tri]) + gy[s_tri] * (yc - y[:, 0][s_tri]))
+        s_d0 = (d[0][s_tri] + gx[s_tri] * (i0 + 0.5 - x[0][s_tri]) + gy[s_tri] * (yc - y[0][s_tri]))
         s_gx = gx[s_tri]
         s_pix0 = s_row * width + i0
         cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))

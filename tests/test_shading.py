@@ -206,7 +206,7 @@ def test_chunked_slerp_equals_one_chunk(monkeypatch):
 
     req = RenderRequest(shape="sphere", facets=12, size=(64, 48), modes=("slerp",), scores=False)
     whole = render(req).modes["slerp"].values
-    monkeypatch.setattr(modes, "PIXEL_CHUNK", 97)          # chunks split runs mid-span
+    monkeypatch.setattr(modes, "PIXEL_CHUNK", 97)          # many chunks of whole runs
     np.testing.assert_allclose(render(req).modes["slerp"].values, whole, atol=1e-15, rtol=0)
 
 

@@ -31,7 +31,6 @@ the two paths to each other.
 
 from __future__ import annotations
 
-import numexpr as ne
 import numpy as np
 
 from ..kernels import angle_between, normalize, slerp
@@ -103,18 +102,6 @@ def _run_corner_light(gbuf, ctx, clip=False) -> list[np.ndarray]:
     if sign is not None:
         out = [c * sign for c in out]
     return [np.maximum(c, 0.0) for c in out] if clip else out
-
-
-def _corner_light(gbuf, ctx, idx=None) -> list[np.ndarray]:
-    """Unclipped N . L at the three corners of covered pixels ``idx`` (all when None),
-    flipped on back faces: three (k,) arrays (for the explicit per-pixel paths)."""
-    face = gbuf.face if idx is None else gbuf.face[idx]
-    ft = ctx.mesh.faces_t
-    out = [ctx.vertex_light[ft[k][face]] for k in range(3)]
-    if not gbuf.all_front:
-        sign = gbuf.face_sign[face]
-        out = [c * sign for c in out]
-    return out
 
 
 # ------------------------------------------------------------------ flat
@@ -398,32 +385,39 @@ def _sort3_slots(y):
     return sa, sb, sc
 
 
-def _slerp_chunk(gbuf, ctx, lo, hi):
-    """Slerp intensities (k,) of covered pixels lo..hi by the scalar run-length form,
-    and the chunk-relative indices of pixels that need the explicit vector path."""
-    face, rows, cols = gbuf.face[lo:hi], gbuf.rows[lo:hi], gbuf.cols[lo:hi]
-    n_pix = hi - lo
-    mesh = ctx.mesh
-    # ---- runs: consecutive pixels of one face on one row share the edge slerps
-    start = np.ones(n_pix, dtype=bool)
-    start[1:] = (face[1:] != face[:-1]) | (rows[1:] != rows[:-1])
-    run_first = np.flatnonzero(start)
-    run_of = np.cumsum(start) - 1
-    rf = face[run_first]                                                  # face of each run
-    ry = rows[run_first] + 0.5
+def _kahan_angle(p, r):
+    """Angle (k,) between unit vectors given as component lists p, r (three (k,) arrays
+    each): Kahan's 2 atan2(|P - R|, |P + R|) (NUMERICS.md), without (k, 3) temporaries."""
+    d = [pc - rc for pc, rc in zip(p, r)]
+    s = [pc + rc for pc, rc in zip(p, r)]
+    dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    sn = np.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+    return 2.0 * np.arctan2(dn, sn)
+
+
+#: Span parameters this far outside [0, 1] (rounding at a span's ends) are left
+#: unclipped: the slerp's value moves by about that much times the span angle.
+_SPAN_TOLERANCE = 1e-13
+
+
+def _slerp_runs(gbuf, ctx, a, b):
+    """Slerp intensities of the pixels of runs a..b by the scalar run-length form, and
+    the (absolute) indices of pixels that need the explicit vector path."""
+    runs, mesh = gbuf.runs, ctx.mesh
+    k = b - a
+    rf, length = runs.face[a:b], runs.length[a:b]
+    lo = int(runs.start[a])
+    hi = lo + int(length.sum())
+    ry = runs.row[a:b] + 0.5
     # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2
-    ft = mesh.faces_t
-    vid = [ft[k][rf] for k in range(3)]
-    ys = [gbuf.xy[:, 1][v] for v in vid]
-    oT, oM, oB = _sort3_slots(ys)
-    runs = np.arange(rf.size)
-    vid = np.stack(vid)
-    vT, vM, vB = vid[oT, runs], vid[oM, runs], vid[oB, runs]
-    xy = gbuf.xy
-    upper = ry < xy[:, 1][vM]
+    vid = runs.vid[:, a:b]
+    X, Y = gbuf.xy[:, 0], gbuf.xy[:, 1]                                   # 1-D gathers beat (n, 2) rows
+    oT, oM, oB = _sort3_slots([Y[vid[0]], Y[vid[1]], Y[vid[2]]])
+    flat_vid, col_idx = vid.ravel(), np.arange(k)
+    vT, vM, vB = flat_vid[oT * k + col_idx], flat_vid[oM * k + col_idx], flat_vid[oB * k + col_idx]
+    upper = ry < Y[vM]
     oA, oC = np.where(upper, oT, oM), np.where(upper, oM, oB)
     vA, vC = np.where(upper, vT, vM), np.where(upper, vM, vB)
-    X, Y = xy[:, 0], xy[:, 1]                                             # 1-D gathers beat (n, 2) rows
     xT, yT, xB, yB = X[vT], Y[vT], X[vB], Y[vB]
     xA, yA, xC, yC = X[vA], Y[vA], X[vC], Y[vC]
     u = _ratio(ry - yT, yB - yT)
@@ -435,49 +429,70 @@ def _slerp_chunk(gbuf, ctx, lo, hi):
         q_long = (1 - u) * q[vT] + u * q[vB]
         q_short = (1 - v) * q[vA] + v * q[vC]
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
-    # per-mesh pair tables are indexed by the corner opposite the pair: 3 - i - j
-    ang = mesh.edge_angles
-    cos_e, isin_e = mesh.edge_trig
-    p_long, p_short = 3 - oT - oB, 3 - oA - oC
-    th_long, th_short = ang[p_long, rf], ang[p_short, rf]
-    a0, a1 = _slerp_coefficients(u, th_long, isin_e[p_long, rf], cos_e[p_long, rf])
-    b0, b1 = _slerp_coefficients(v, th_short, isin_e[p_short, rf], cos_e[p_short, rf])
+    # per-mesh pair tables (3, F) are indexed by the corner opposite the pair, 3 - i - j
+    n_faces = len(mesh.faces)
+    i_long, i_short = (3 - oT - oB) * n_faces + rf, (3 - oA - oC) * n_faces + rf
+    ang, (cos_e, isin_e) = mesh.edge_angles.ravel(), (t.ravel() for t in mesh.edge_trig)
+    th_long, th_short = ang[i_long], ang[i_short]
+    a0, a1 = _slerp_coefficients(u, th_long, isin_e[i_long], cos_e[i_long])
+    b0, b1 = _slerp_coefficients(v, th_short, isin_e[i_short], cos_e[i_short])
     vl = ctx.vertex_light
-    i_long = a0 * vl[vT] + a1 * vl[vB]
-    i_short = b0 * vl[vA] + b1 * vl[vC]
+    l_long = a0 * vl[vT] + a1 * vl[vB]
+    l_short = b0 * vl[vA] + b1 * vl[vC]
     if not gbuf.all_front:
         sign = gbuf.face_sign[rf]
-        i_long *= sign
-        i_short *= sign
+        l_long *= sign
+        l_short *= sign
     # the span angle between the two edge normals, by Kahan's 2 atan2(|P - R|, |P + R|)
     # on the edge normals themselves (per run): acos of their dot product would lose every
     # digit below ~1e-8 rad and the antiparallel test below would be blurred to ~1e-8
-    vn = ctx.vertex_normals
-    n_long = a0[:, None] * vn[vT] + a1[:, None] * vn[vB]
-    n_short = b0[:, None] * vn[vA] + b1[:, None] * vn[vC]
-    th_s = angle_between(n_long, n_short)
+    vnt = mesh.vertex_normals_t
+    n_long = [a0 * c[vT] + a1 * c[vB] for c in vnt]
+    n_short = [b0 * c[vA] + b1 * c[vC] for c in vnt]
+    th_s = _kahan_angle(n_long, n_short)
     sin_s, cos_s = _sin_cos(th_s)
     inv_sin_s = np.divide(1.0, sin_s, out=np.zeros_like(sin_s), where=sin_s > 0)
     width = x_short - x_long
     inv_width = np.divide(1.0, width, out=np.zeros_like(width), where=width != 0)
     hard_run = (th_long > _SLERP_FAST_MAX_ANGLE) | (th_short > _SLERP_FAST_MAX_ANGLE) | \
         (th_s > _SLERP_FAST_MAX_ANGLE)
-    # ---- per pixel: only the span slerp, in one fused pass:
-    # s along the span; c1 = sin(s theta)/sin theta and c0 = cos(s theta) - cos theta c1
-    # with sin, cos from t = tan(s theta / 2); I = c0 I_long + c1 I_short
-    env = {"col": cols, "xl": x_long[run_of], "iw": inv_width[run_of], "th": th_s[run_of],
-           "isn": inv_sin_s[run_of], "cs": cos_s[run_of], "il": i_long[run_of], "ish": i_short[run_of]}
-    s_expr = "where(s0 < 0, 0, where(s0 > 1, 1, s0))"
-    env["s0"] = ne.evaluate("(col + 0.5 - xl) * iw", local_dict=env)
-    s = ne.evaluate(s_expr, local_dict=env)
-    if gbuf.perspective:
-        ql, qs = q_long[run_of], q_short[run_of]
-        s = s * qs / ((1 - s) * ql + s * qs)
-    env["t"] = np.tan(0.5 * s * env["th"])
-    values = ne.evaluate("(2*r - 1 - cs * 2*t*r*isn) * il + 2*t*r*isn * ish",
-                         local_dict={**env, "r": ne.evaluate("1 / (1 + t*t)", local_dict=env)})
-    values = np.maximum(values, 0.0, out=values)
-    return values, np.flatnonzero(hard_run[run_of])
+    # ---- per pixel, only the span slerp. s = s0 + x ds along the span; with
+    # t = tan(s theta / 2) and r = 1 / (1 + t^2): sin(s theta) = 2 t r, cos(s theta) = 2 r - 1,
+    # so I = c0 I_long + c1 I_short = 2 r (I_long + t K) - I_long, K = (I_short - cos theta
+    # I_long) / sin theta (c1 = sin(s theta) / sin theta, c0 = cos(s theta) - cos theta c1)
+    def rep(per_run):
+        return runs.repeat(per_run, a, b)
+
+    s0 = (runs.col[a:b] + 0.5 - x_long) * inv_width
+    s_last = s0 + inv_width * (length - 1)
+    half = 0.5 * th_s
+    offset = runs.offset[lo:hi]
+    clip = bool(np.any((np.minimum(s0, s_last) < -_SPAN_TOLERANCE) | (np.maximum(s0, s_last) > 1 + _SPAN_TOLERANCE)))
+    if clip or gbuf.perspective:
+        s = rep(inv_width)
+        s *= offset
+        s += rep(s0)
+        np.clip(s, 0.0, 1.0, out=s)
+        if gbuf.perspective:
+            ql, qs = rep(q_long), rep(q_short)
+            s = s * qs / ((1 - s) * ql + s * qs)
+        s *= rep(half)
+        t = s
+    else:                                   # s theta / 2 is linear along the run itself
+        t = rep(half * inv_width)
+        t *= offset
+        t += rep(half * s0)
+    np.tan(t, out=t)
+    r = t * t
+    r += 1.0
+    np.divide(1.0, r, out=r)
+    values = rep(2.0 * inv_sin_s * (l_short - cos_s * l_long))
+    values *= t
+    values += rep(2.0 * l_long)
+    values *= r
+    values -= rep(l_long)
+    hard = runs.pixels_of(np.flatnonzero(hard_run) + a)
+    return lo, hi, values, hard
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
@@ -497,16 +512,20 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     ``diagnostics["antiparallel_fallback"]`` (pixels where any of the three
     slerps used it).
     """
-    n_pix = gbuf.face.size
+    runs = gbuf.runs
+    n_pix, n_runs = gbuf.face.size, runs.start.size
     values = np.empty(n_pix)
-    hard_parts = []
-    # bounded memory: the per-run and per-pixel temporaries live for one chunk of pixels
-    for lo in range(0, n_pix, PIXEL_CHUNK):
-        hi = min(lo + PIXEL_CHUNK, n_pix)
-        values[lo:hi], hard = _slerp_chunk(gbuf, ctx, lo, hi)
-        hard_parts.append(hard + lo)
-    hard = np.concatenate(hard_parts) if hard_parts else np.zeros(0, dtype=np.intp)
-    return _finish_fast("slerp", gbuf, ctx, values, hard, slerp_normals, "antiparallel_fallback")
+    hard_parts = [np.zeros(0, dtype=np.intp)]
+    # bounded memory: chunks of whole runs, about PIXEL_CHUNK pixels each
+    cuts = np.searchsorted(runs.start, np.arange(PIXEL_CHUNK, n_pix, PIXEL_CHUNK))
+    bounds = np.unique(np.concatenate([[0], cuts, [n_runs]]))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        lo, hi, chunk, hard = _slerp_runs(gbuf, ctx, int(a), int(b))
+        values[lo:hi] = chunk
+        hard_parts.append(hard)
+    np.maximum(values, 0.0, out=values)
+    return _finish_fast("slerp", gbuf, ctx, values, np.concatenate(hard_parts), slerp_normals,
+                        "antiparallel_fallback")
 
 
 # ------------------------------------------------------------------ spherical average
