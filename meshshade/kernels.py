@@ -72,6 +72,32 @@ def angle_between(p: np.ndarray, r: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(np.linalg.norm(p - r, axis=-1), np.linalg.norm(p + r, axis=-1))
 
 
+def sin_cos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sin and cos (k,) float64 of angles x in [0, pi] through t = tan(x / 2):
+    sin = 2t / (1 + t^2), cos = (1 - t^2) / (1 + t^2).
+
+    One SIMD ``tan`` instead of NumPy's float64 ``sin`` and ``cos``, which are
+    several times slower here; accurate to a few ulp, also near 0 and pi.
+    """
+    t = np.tan(0.5 * x)
+    r = t * t
+    r += 1.0
+    np.divide(1.0, r, out=r)
+    sin = 2.0 * t * r
+    cos = 2.0 * r - 1.0
+    return sin, cos
+
+
+def angle_between_soa(p, r) -> np.ndarray:
+    """``angle_between`` for vectors given as three (k,) component arrays each
+    (structure of arrays: no (k, 3) temporaries, no row gathers)."""
+    d = [pc - rc for pc, rc in zip(p, r)]
+    s = [pc + rc for pc, rc in zip(p, r)]
+    dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    sn = np.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+    return 2.0 * np.arctan2(dn, sn)
+
+
 def lerp_length(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Length s(t, theta) = sqrt(1 - 2 t (1 - t)(1 - cos theta)) of the lerped unit normals.
 

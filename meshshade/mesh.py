@@ -80,16 +80,18 @@ class Mesh:
     def edge_angles(self) -> np.ndarray:
         """(3, F) float64: angle between the corner normals opposite corner k, by
         Kahan's ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and pi; no acos)."""
-        from .kernels import angle_between
+        from .kernels import angle_between_soa
 
-        n = self.vertex_normals
-        c = [n[self.faces_t[k]] for k in range(3)]
-        return np.stack([angle_between(c[1], c[2]), angle_between(c[0], c[2]), angle_between(c[0], c[1])])
+        n, ft = self.vertex_normals_t, self.faces_t
+        c = [[n[axis][ft[k]] for axis in range(3)] for k in range(3)]      # corner k, by component
+        return np.stack([angle_between_soa(c[1], c[2]), angle_between_soa(c[0], c[2]),
+                         angle_between_soa(c[0], c[1])])
 
     @cached_property
     def edge_trig(self) -> tuple[np.ndarray, np.ndarray]:
         """(cos theta, 1 / sin theta) of ``edge_angles``, each (3, F); 1/sin is 0
         where theta = 0 (equal normals, where slerp is exact with c0 = 1, c1 = 0)."""
-        a = self.edge_angles
-        s = np.sin(a)
-        return np.cos(a), np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)
+        from .kernels import sin_cos
+
+        s, c = sin_cos(self.edge_angles)
+        return c, np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)

@@ -48,7 +48,8 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     if len(v) == 0:
         return np.zeros(0, dtype=np.intp)
-    lo, hi = v.min(axis=0), v.max(axis=0)
+    vt = np.ascontiguousarray(v.T)                   # axis reductions on rows are faster
+    lo, hi = vt.min(axis=1), vt.max(axis=1)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     q = np.round((v - lo) / (diag * rel_tol)).astype(np.int64)
     # group equal rows with one lexsort (much faster than np.unique(axis=0))
@@ -67,14 +68,17 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     The threshold for "degenerate" is relative: |e1 x e2| must exceed
     1e-14 * |e1| |e2|, so it holds at any coordinate scale.
     """
-    tri = vertices[faces]
-    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    n = np.cross(e1, e2)
-    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
-    unit, bad = normalize(n, fallback=np.zeros(3))
-    bad |= ~(np.linalg.norm(n, axis=1) > 1e-14 * scale)
-    unit[bad] = 0.0
-    return unit
+    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)      # (3, V): 1-D gathers
+    ft = np.ascontiguousarray(np.asarray(faces, dtype=np.intp).T)
+    p = [[v[axis][ft[k]] for axis in range(3)] for k in range(3)]
+    e1 = [p[1][a] - p[0][a] for a in range(3)]
+    e2 = [p[2][a] - p[0][a] for a in range(3)]
+    n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
+    length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    scale = np.sqrt((e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]) * (e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2]))
+    good = length > 1e-14 * scale
+    inv = np.divide(1.0, length, out=np.zeros_like(length), where=good)
+    return np.stack([c * inv for c in n], axis=1)
 
 
 def corner_weights(vertices: np.ndarray, faces: np.ndarray, weighting: str) -> np.ndarray:
@@ -175,20 +179,29 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
         return False
     welded = weld(vertices)
     n = int(welded.max()) + 1
-    ids = welded[f]
+    ids = np.ascontiguousarray(welded[f].T)                  # (3, F)
     a = ids.reshape(-1).astype(np.int64)
-    b = np.roll(ids, -1, axis=1).reshape(-1).astype(np.int64)
-    if np.any(a == b):
+    b = ids[[1, 2, 0]].reshape(-1).astype(np.int64)
+    if np.any(a == b) or a.size % 2:
         return False
-    directed = np.sort(a * n + b)                 # edges packed into one int64 key
-    if np.any(directed[1:] == directed[:-1]):     # an edge used twice in the same direction
+    # one sort: undirected edge key, with the direction in the lowest bit. Closed and
+    # consistently wound <=> the sorted keys come in pairs (k, 0), (k, 1) (an edge used
+    # more than twice puts two equal directions into one pair)
+    key = (np.minimum(a, b) * n + np.maximum(a, b)) * 2 + (a > b)
+    key.sort()
+    edge, direction = key >> 1, key & 1
+    if not (np.all(edge[0::2] == edge[1::2]) and np.all(direction[0::2] == 0) and np.all(direction[1::2] == 1)):
         return False
-    _, ucounts = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_counts=True)
-    if np.any(ucounts != 2):
-        return False
-    tri = np.asarray(vertices, dtype=np.float64)[f]
-    tri = tri - tri.reshape(-1, 3).mean(axis=0)
-    volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+    # signed volume (divergence theorem), SoA about the centroid for accuracy
+    v = np.asarray(vertices, dtype=np.float64)
+    used = np.zeros(len(v), dtype=bool)
+    used[f] = True
+    v = np.ascontiguousarray(v.T)
+    v -= v[:, used].mean(axis=1)[:, None]
+    p = [[v[axis][f[:, k]] for axis in range(3)] for k in range(3)]
+    cross = [p[1][1] * p[2][2] - p[1][2] * p[2][1], p[1][2] * p[2][0] - p[1][0] * p[2][2],
+             p[1][0] * p[2][1] - p[1][1] * p[2][0]]
+    volume = float((p[0][0] * cross[0] + p[0][1] * cross[1] + p[0][2] * cross[2]).sum()) / 6
     return bool(volume > 0)
 
 

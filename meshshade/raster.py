@@ -22,7 +22,6 @@ import sys
 from dataclasses import dataclass
 from functools import cached_property
 
-import numexpr as ne
 import numpy as np
 
 __all__ = ["GBuffer", "Runs", "rasterize", "fragments", "RasterStats"]
@@ -319,15 +318,15 @@ class GBuffer:
         sel = slice(None) if idx is None else idx
         face, rows, cols = self.face[sel], self.rows[sel], self.cols[sel]
         a1, b1, a2, b2, x0, y0 = self.setup.planes(face)
-        env = {"a1": a1, "b1": b1, "a2": a2, "b2": b2, "qx": cols + (0.5 - x0), "qy": rows + (0.5 - y0)}
+        qx, qy = cols + (0.5 - x0), rows + (0.5 - y0)
         weights = np.empty((3, face.size))
-        ne.evaluate("a1 * qx + b1 * qy", local_dict=env, out=weights[1])
-        ne.evaluate("a2 * qx + b2 * qy", local_dict=env, out=weights[2])
-        w = {"w0": weights[0], "w1": weights[1], "w2": weights[2]}
-        ne.evaluate("1.0 - w1 - w2", local_dict=w, out=weights[0])
+        np.add(a1 * qx, b1 * qy, out=weights[1])
+        np.add(a2 * qx, b2 * qy, out=weights[2])
+        np.subtract(1.0, weights[1], out=weights[0])
+        weights[0] -= weights[2]
         # clamp and renormalise; only pixels with a negative weight need it
         if face.size and weights.min() < 0:
-            low = np.flatnonzero(ne.evaluate("(w0 < 0) | (w1 < 0) | (w2 < 0)", local_dict=w))
+            low = np.flatnonzero((weights < 0).any(axis=0))
             wl = np.maximum(weights[:, low], 0.0)
             weights[:, low] = wl / wl.sum(axis=0)
         if self.perspective:

@@ -336,10 +336,6 @@ def _store(con: sqlite3.Connection, out: dict) -> None:
 
 
 def _worker_init(n_workers: int) -> None:
-    # two workers on two cores: one numexpr thread each, so they do not oversubscribe
-    import numexpr
-
-    numexpr.set_num_threads(1 if n_workers > 1 else max(1, os.cpu_count() or 1))
     os.environ["MESHSHADE_SWEEP_DONE"] = "0"
 
 

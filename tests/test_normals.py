@@ -91,3 +91,28 @@ def test_weld_is_relative_to_scale():
         v = np.array([[0, 0, 0], [1, 0, 0], [1 + 1e-13, 0, 0], [0, 1, 0]]) * scale
         ids = weld(v)
         assert ids[1] == ids[2] and len(set(ids.tolist())) == 3
+
+
+@pytest.mark.parametrize("mutation", ["none", "flip_one", "drop_one", "duplicate_one", "two_shells", "fin"])
+def test_closedness_agrees_with_trimesh(mutation):
+    """is_closed against trimesh's own watertight and winding checks (independent code)."""
+    import trimesh
+
+    base = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(base.vertices), np.asarray(base.faces).copy()
+    if mutation == "flip_one":
+        f[7] = f[7, ::-1]
+    elif mutation == "drop_one":
+        f = f[1:]
+    elif mutation == "duplicate_one":
+        f = np.vstack([f, f[:1]])
+    elif mutation == "two_shells":                       # two disjoint closed spheres
+        f = np.vstack([f, f + len(v)])
+        v = np.vstack([v, v + [3.0, 0.0, 0.0]])
+    elif mutation == "fin":                              # a third face on an existing edge
+        a, b = f[0, 0], f[0, 1]
+        v = np.vstack([v, [[0.0, 0.0, 2.0]]])
+        f = np.vstack([f, [[b, a, len(v) - 1]]])
+    ref = trimesh.Trimesh(v, f, process=False)
+    want = ref.is_watertight and ref.is_winding_consistent and ref.volume > 0
+    assert is_closed(v, f) == want

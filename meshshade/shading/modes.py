@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import angle_between, normalize, slerp
+from ..kernels import angle_between, angle_between_soa, normalize, sin_cos, slerp
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
@@ -346,18 +346,6 @@ def slerp_normals(gbuf, ctx, idx=None):
     return _toward_viewer(gbuf, n, idx), a1 | a2 | a3
 
 
-def _sin_cos(x):
-    """sin and cos of x in [0, pi] through t = tan(x/2) (one fast SIMD tan instead of
-    the much slower float64 sin and cos): sin = 2t/(1+t^2), cos = (1-t^2)/(1+t^2)."""
-    t = np.tan(0.5 * x)
-    r = t * t
-    r += 1.0
-    np.divide(1.0, r, out=r)
-    sin = 2.0 * t * r
-    cos = 2.0 * r - 1.0
-    return sin, cos
-
-
 def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     """c0, c1 with slerp = c0 P + c1 R: c1 = sin(t theta)/sin theta and
     c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1.
@@ -365,7 +353,7 @@ def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     ``inv_sin_theta`` is 0 where theta = 0, which gives c0 = 1, c1 = 0: exact,
     since then P = R.
     """
-    sin_t, cos_t = _sin_cos(t * theta)
+    sin_t, cos_t = sin_cos(t * theta)
     c1 = sin_t * inv_sin_theta
     c0 = cos_t - cos_theta * c1
     return c0, c1
@@ -383,16 +371,6 @@ def _sort3_slots(y):
     s = ya > yb
     sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
     return sa, sb, sc
-
-
-def _kahan_angle(p, r):
-    """Angle (k,) between unit vectors given as component lists p, r (three (k,) arrays
-    each): Kahan's 2 atan2(|P - R|, |P + R|) (NUMERICS.md), without (k, 3) temporaries."""
-    d = [pc - rc for pc, rc in zip(p, r)]
-    s = [pc + rc for pc, rc in zip(p, r)]
-    dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    sn = np.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
-    return 2.0 * np.arctan2(dn, sn)
 
 
 #: Span parameters this far outside [0, 1] (rounding at a span's ends) are left
@@ -449,8 +427,8 @@ def _slerp_runs(gbuf, ctx, a, b):
     vnt = mesh.vertex_normals_t
     n_long = [a0 * c[vT] + a1 * c[vB] for c in vnt]
     n_short = [b0 * c[vA] + b1 * c[vC] for c in vnt]
-    th_s = _kahan_angle(n_long, n_short)
-    sin_s, cos_s = _sin_cos(th_s)
+    th_s = angle_between_soa(n_long, n_short)
+    sin_s, cos_s = sin_cos(th_s)
     inv_sin_s = np.divide(1.0, sin_s, out=np.zeros_like(sin_s), where=sin_s > 0)
     width = x_short - x_long
     inv_width = np.divide(1.0, width, out=np.zeros_like(width), where=width != 0)
