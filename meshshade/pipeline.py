@@ -19,7 +19,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .camera import Camera, frame_camera
+from . import shading
+from .normals import winding_number
+from .raster import rasterize
 from .shading import MODES, ShadeContext, get_shader, resolve_modes
+
+# the frame's own modules are imported with the pipeline, not by its first frame (the CLI
+# imports the pipeline only when it renders, so ``--help`` stays fast)
+shading.load_modes()
 
 __all__ = ["RenderRequest", "Stage", "plan", "render", "compare", "RenderResult", "Comparison", "shade_mesh",
            "ShadedMesh",
@@ -379,9 +386,6 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     ------
     ValueError if geometry lies behind a perspective camera's near plane.
     """
-    from .normals import winding_number
-    from .raster import rasterize
-
     clock = clock or _Clock()
     modes = resolve_modes(modes)
     light = np.asarray(_unit_light(light))

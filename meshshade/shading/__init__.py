@@ -152,7 +152,13 @@ def resolve_modes(modes) -> tuple[str, ...]:
     return tuple(out)
 
 
+def load_modes():
+    """Import the module holding the shading functions (the registry itself stays
+    declarative, so listing modes imports nothing heavy)."""
+    return importlib.import_module("meshshade.shading.modes")
+
+
 def get_shader(name: str):
     """The shading function of a registered mode."""
     spec = MODES[name]
-    return getattr(importlib.import_module("meshshade.shading.modes"), spec.function)
+    return getattr(load_modes(), spec.function)
