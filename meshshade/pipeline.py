@@ -411,10 +411,12 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
                        degenerate_faces=gbuf.stats.faces_degenerate, culled_faces=gbuf.stats.faces_culled,
                        covered_pixels=int(gbuf.pixel.size))
     # deferred G-buffer fields, built once for every pass that reads them
-    for stage in ("runs", "weights"):
-        if stage in needs:
-            with clock(stage):
-                getattr(gbuf, stage)
+    if "runs" in needs:
+        with clock("runs"):
+            gbuf.runs.chunks
+    if "weights" in needs:
+        with clock("weights"):
+            gbuf.weights
     # per-mesh tables: computed on first use and cached on the mesh
     for stage, table in (("face-normals", "face_normals"), ("edge-angles", "edge_angles")):
         if stage in needs:

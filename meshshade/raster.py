@@ -24,7 +24,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["GBuffer", "Runs", "rasterize", "fragments", "RasterStats"]
+__all__ = ["GBuffer", "Runs", "RunChunk", "rasterize", "fragments", "RasterStats"]
 
 _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 _LOW32 = np.uint64(0xFFFFFFFF)
@@ -34,8 +34,11 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 #: batches of triangles, folded into one packed z-buffer, give the same image).
 FACE_BATCH = 1 << 18
 #: Mean run length above which per-run values are expanded with ``np.repeat``
-#: rather than gathered per pixel (``Runs.repeat``).
+#: rather than gathered per pixel (``RunChunk.repeat``).
 _LONG_RUNS = 8
+#: Covered pixels per ``RunChunk``: the shading passes' temporaries (a few arrays of
+#: this many float64) stay in cache and are reused across chunks.
+RUN_CHUNK = 1 << 16
 FRAGMENT_BATCH = 1 << 21
 
 
@@ -75,14 +78,76 @@ class _FaceSetup:
 
 
 @dataclass(frozen=True, eq=False)
+class RunChunk:
+    """Runs a..b of the G-buffer and their covered pixels lo..hi.
+
+    The shading passes work one chunk at a time, so their per-run and per-pixel
+    temporaries stay small (cache-resident, and reused by the allocator instead of
+    faulting in fresh pages) whatever the image size. Per-run fields are views of
+    ``Runs``'s, shapes (k,) with k = b - a; per-pixel fields have m = hi - lo entries.
+
+    Attributes
+    ----------
+    a, b, lo, hi : int
+    length, face, row, col : (k,) intp
+    vid : (3, k) intp
+    w1, w2, dw1, dw2 : (k,) float64 (see ``Runs``)
+    offset : (m,) float64
+        Each pixel's column relative to its run's first column.
+    index : (m,) intp or None
+        Each pixel's run, relative to a; None where runs are long and ``np.repeat``
+        is used instead.
+    """
+
+    a: int
+    b: int
+    lo: int
+    hi: int
+    length: np.ndarray
+    face: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    vid: np.ndarray
+    w1: np.ndarray
+    w2: np.ndarray
+    dw1: np.ndarray
+    dw2: np.ndarray
+    offset: np.ndarray
+    index: np.ndarray | None
+
+    def repeat(self, per_run: np.ndarray) -> np.ndarray:
+        """Per-run values (k,) -> per-pixel values (m,), constant along each run.
+
+        ``np.repeat`` costs per run, a gather through ``index`` per pixel: the first is
+        faster for long runs (coarse meshes), the second for short ones (measured here:
+        about 2x either way at 2048^2 on 360 and 512^2 on 40k triangles).
+        """
+        return np.repeat(per_run, self.length) if self.index is None else per_run[self.index]
+
+    def expand(self, v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """Per-pixel values (m,) float64 of a quantity linear along each run:
+        ``v0 + dv * offset``, with v0, dv (k,) its value at the first pixel and its step."""
+        out = self.repeat(dv)
+        out *= self.offset
+        out += self.repeat(v0)
+        return out
+
+    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Start value and step (v0, dv), each (k,), of the screen-space interpolation
+        sum_k w_k c_k of per-run corner values c0, c1, c2 (k,)."""
+        e1, e2 = c1 - c0, c2 - c0
+        return c0 + e1 * self.w1 + e2 * self.w2, e1 * self.dw1 + e2 * self.dw2
+
+
+@dataclass(frozen=True, eq=False)
 class Runs:
     """The covered pixels as runs: maximal stretches of consecutive columns of one row
     drawn by one face (a triangle is convex, so a visible span is split only where
     another face occludes part of it).
 
     Everything that is linear in screen space along a row is evaluated once per run
-    and expanded as ``v0 + dv * offset``: constant-stride fill instead of per-pixel
-    gathers (PERFORMANCE.md, "run-length gathers").
+    and expanded as ``v0 + dv * offset`` (PERFORMANCE.md, "run-length gathers"), one
+    ``RunChunk`` at a time.
 
     Attributes
     ----------
@@ -100,8 +165,8 @@ class Runs:
         centre (corner 0 has 1 - w1 - w2).
     dw1, dw2 : (R,) float64
         Their change per pixel to the right.
-    offset : (n,) float64
-        Each covered pixel's column relative to its run's first column.
+    n : int
+        Number of covered pixels.
     """
 
     start: np.ndarray
@@ -114,49 +179,43 @@ class Runs:
     w2: np.ndarray
     dw1: np.ndarray
     dw2: np.ndarray
-    offset: np.ndarray
+    n: int
 
     @cached_property
-    def run_of(self) -> np.ndarray:
-        """(n,) intp: the run of every covered pixel."""
-        return np.repeat(np.arange(self.start.size), self.length)
+    def chunks(self) -> list[RunChunk]:
+        """Consecutive chunks of whole runs, about ``RUN_CHUNK`` pixels each (a longer
+        run is a chunk of its own)."""
+        n_runs = self.start.size
+        cuts = np.searchsorted(self.start, np.arange(RUN_CHUNK, self.n, RUN_CHUNK))
+        bounds = np.unique(np.concatenate([[0], cuts, [n_runs]])).tolist()
+        out = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if b <= a:
+                continue
+            length = self.length[a:b]
+            lo = int(self.start[a])
+            hi = lo + int(length.sum())
+            offset = np.arange(hi - lo, dtype=np.float64)
+            offset -= np.repeat((self.start[a:b] - lo).astype(np.float64), length)
+            index = None if hi - lo >= _LONG_RUNS * (b - a) else np.repeat(np.arange(b - a), length)
+            out.append(RunChunk(a=a, b=b, lo=lo, hi=hi, length=length, face=self.face[a:b],
+                                row=self.row[a:b], col=self.col[a:b], vid=self.vid[:, a:b],
+                                w1=self.w1[a:b], w2=self.w2[a:b], dw1=self.dw1[a:b], dw2=self.dw2[a:b],
+                                offset=offset, index=index))
+        return out
 
-    def repeat(self, per_run: np.ndarray, a: int = 0, b: int | None = None) -> np.ndarray:
-        """Per-run values (R,) -> per-pixel values (n,), constant along each run.
-
-        With ``a``, ``b``: ``per_run`` holds runs a..b only, and the result their pixels.
-        ``np.repeat`` costs per run, a gather through ``run_of`` per pixel: the first is
-        faster for long runs (coarse meshes), the second for short ones (measured here:
-        2x either way at 2048^2 on 360 and 512^2 on 40k triangles).
-        """
-        if b is None:
-            b = self.start.size
-        length = self.length[a:b]
-        if length.size and (length.sum() >= _LONG_RUNS * length.size):
-            return np.repeat(per_run, length)
-        lo = int(self.start[a]) if b > a else 0
-        idx = self.run_of[lo:lo + int(length.sum())]
-        return per_run[idx - a] if a else per_run[idx]
+    def map(self, kernel) -> np.ndarray:
+        """(n,) float64 filled chunk by chunk with ``kernel(chunk) -> (m,)``."""
+        out = np.empty(self.n)
+        for c in self.chunks:
+            out[c.lo:c.hi] = kernel(c)
+        return out
 
     def pixels_of(self, runs: np.ndarray) -> np.ndarray:
         """Indices (k,) intp of the covered pixels of the runs ``runs`` (m,), in order."""
         length = self.length[runs]
         first = np.cumsum(length) - length
         return np.repeat(self.start[runs] - first, length) + np.arange(int(length.sum()), dtype=np.intp)
-
-    def expand(self, v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
-        """Per-pixel values (n,) float64 of a quantity linear along each run:
-        ``v0 + dv * offset``, with v0, dv (R,) its value at the first pixel and its step."""
-        out = self.repeat(dv)
-        out *= self.offset
-        out += self.repeat(v0)
-        return out
-
-    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Start value and step (v0, dv), each (R,), of the screen-space interpolation
-        sum_k w_k c_k of per-run corner values c0, c1, c2 (R,)."""
-        e1, e2 = c1 - c0, c2 - c0
-        return c0 + e1 * self.w1 + e2 * self.w2, e1 * self.dw1 + e2 * self.dw2
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,10 +358,8 @@ class GBuffer:
         a1, b1, a2, b2, x0, y0 = self.setup.planes(rface)
         qx = col + (0.5 - x0)
         qy = row + (0.5 - y0)
-        offset = np.arange(n, dtype=np.float64)
-        offset -= np.repeat(first.astype(np.float64), length)
         return Runs(start=first, length=length, face=rface, row=row, col=col, vid=vid,
-                    w1=a1 * qx + b1 * qy, w2=a2 * qx + b2 * qy, dw1=a1, dw2=a2, offset=offset)
+                    w1=a1 * qx + b1 * qy, w2=a2 * qx + b2 * qy, dw1=a1, dw2=a2, n=n)
 
     @cached_property
     def weights(self) -> np.ndarray:
@@ -343,9 +400,8 @@ class GBuffer:
         perspective-correct interpolation (Heckbert & Moreton 1991); ones when orthographic."""
         if not self.perspective:
             return np.ones(self.face.size)
-        r = self.runs
         q = self.inv_w
-        return r.expand(*r.lerp(q[r.vid[0]], q[r.vid[1]], q[r.vid[2]]))
+        return self.runs.map(lambda c: c.expand(*c.lerp(q[c.vid[0]], q[c.vid[1]], q[c.vid[2]])))
 
     def interpolate_runs(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
         """Per-pixel interpolation (n,) float64 of per-run corner values c0, c1, c2 (R,),
@@ -355,13 +411,14 @@ class GBuffer:
         perspective, value / z and 1 / z are screen-linear and divided per pixel
         (Heckbert & Moreton 1991).
         """
-        r = self.runs
         if self.perspective:
             q = self.inv_w
-            out = r.expand(*r.lerp(c0 * q[r.vid[0]], c1 * q[r.vid[1]], c2 * q[r.vid[2]]))
+            vid = self.runs.vid
+            c0, c1, c2 = c0 * q[vid[0]], c1 * q[vid[1]], c2 * q[vid[2]]
+        out = self.runs.map(lambda c: c.expand(*c.lerp(c0[c.a:c.b], c1[c.a:c.b], c2[c.a:c.b])))
+        if self.perspective:
             out /= self.perspective_q
-            return out
-        return r.expand(*r.lerp(c0, c1, c2))
+        return out
 
     def interpolate(self, values: np.ndarray) -> np.ndarray:
         """Per-pixel interpolation (n,) float64 of per-vertex ``values`` (V,); see
@@ -558,12 +615,13 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
             # fragment j of span i sits at offset j - first[i]; repeat per-span
             # values once each instead of gathering per fragment (PERFORMANCE.md)
             first = np.cumsum(c) - c
-            ramp = np.arange(k, dtype=np.intp)
             pix = np.repeat(s_pix0[a:b] - first, c)
-            pix += ramp
-            step = np.repeat(s_gx[a:b], c)
-            dep = np.repeat(s_d0[a:b] - s_gx[a:b] * first, c)
-            dep += step * ramp
+            pix += np.arange(k, dtype=np.intp)
+            # the same float64 products as an integer ramp would give (k < 2^53), without
+            # converting integers per fragment
+            dep = np.repeat(s_gx[a:b], c)
+            dep *= np.arange(k, dtype=np.float64)
+            dep += np.repeat(s_d0[a:b] - s_gx[a:b] * first, c)
             yield pix, np.repeat(s_face[a:b], c), dep
     yield RasterStats(faces_in=len(faces), faces_degenerate=n_deg, faces_culled=n_cull,
                       spans=n_spans, fragments=n_frags)
@@ -613,7 +671,9 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
             pix, face, dep = pix[inside], face[inside], dep[inside]
         # packed key: float32 depth bits high, face id low; + 0.0 turns -0.0 into +0.0,
         # since only non-negative floats order like their bit patterns
-        bits = (dep.astype(np.float32) + np.float32(0.0)).view(np.uint32)
+        bits = dep.astype(np.float32)
+        bits += np.float32(0.0)
+        bits = bits.view(np.uint32)
         key = np.empty(pix.size, dtype=np.uint64)
         halves = key.view(np.uint32).reshape(-1, 2)
         halves[:, 1 if little else 0] = bits

@@ -150,7 +150,11 @@ def test_batches_give_the_same_image(monkeypatch):
 
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("w", [32, 37])          # a power-of-two width takes the shift path
-def test_runs_partition_pixels_into_maximal_one_face_row_spans(seed, w):
+@pytest.mark.parametrize("chunk", [1 << 16, 7])  # one chunk; many, and runs longer than one
+def test_runs_partition_pixels_into_maximal_one_face_row_spans(seed, w, chunk, monkeypatch):
+    import meshshade.raster as raster
+
+    monkeypatch.setattr(raster, "RUN_CHUNK", chunk)
     rng = np.random.default_rng(40 + seed)
     h = 29
     # overlapping triangles, so occlusion splits spans; the image edge is touched too
@@ -169,7 +173,8 @@ def test_runs_partition_pixels_into_maximal_one_face_row_spans(seed, w):
     run_of = np.repeat(np.arange(r.start.size), r.length)
     rows, cols = g.pixel // w, g.pixel % w
     np.testing.assert_array_equal(rows, r.row[run_of])
-    np.testing.assert_array_equal(cols, r.col[run_of] + r.offset.astype(int))
+    offset = np.concatenate([c.offset for c in r.chunks])
+    np.testing.assert_array_equal(cols, r.col[run_of] + offset.astype(int))
     np.testing.assert_array_equal(g.face, r.face[run_of])
     # maximal: the pixel left of a run's first pixel is background, another face or off-image
     left = r.col - 1
@@ -187,11 +192,11 @@ def test_run_interpolation_reproduces_the_pixel_centres(projection):
     g = rasterize(xy, depth, 1.0 / z if persp else np.ones(len(xy)), z, faces, (w, h), perspective=persp)
     # screen x is linear on screen, so its plain screen-space lerp is the pixel centre ...
     r = g.runs
-    x0, dx = r.lerp(*(xy[r.vid[k], 0] for k in range(3)))
-    np.testing.assert_allclose(r.expand(x0, dx), g.pixel % w + 0.5, atol=1e-9)
+    x = r.map(lambda c: c.expand(*c.lerp(*(xy[c.vid[k], 0] for k in range(3)))))
+    np.testing.assert_allclose(x, g.pixel % w + 0.5, atol=1e-9)
     # ... and the perspective-correct interpolation of view depth z is the harmonic one:
     # 1/z is screen-linear, so z = 1 / (sum_k b_k / z_k) with screen barycentrics b
-    want = 1.0 / r.expand(*r.lerp(*(1.0 / z[r.vid[k]] for k in range(3)))) if persp else \
+    want = 1.0 / r.map(lambda c: c.expand(*c.lerp(*(1.0 / z[c.vid[k]] for k in range(3))))) if persp else \
         np.einsum("kn,kn->n", g.weights, z[g.corners])
     np.testing.assert_allclose(g.interpolate(z), want, rtol=1e-12)
     # and it agrees with the per-pixel perspective-correct weights

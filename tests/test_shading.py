@@ -201,13 +201,20 @@ def test_fast_intensities_equal_the_explicit_vector_normals(shape, facets, proje
                                atol=1e-14, rtol=0)
 
 
-def test_chunked_slerp_equals_one_chunk(monkeypatch):
-    import meshshade.shading.modes as modes
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_run_chunks_give_the_same_images(monkeypatch, projection):
+    import meshshade.raster as raster
 
-    req = RenderRequest(shape="sphere", facets=12, size=(64, 48), modes=("slerp",), scores=False)
-    whole = render(req).modes["slerp"].values
-    monkeypatch.setattr(modes, "PIXEL_CHUNK", 97)          # many chunks of whole runs
-    np.testing.assert_allclose(render(req).modes["slerp"].values, whole, atol=1e-15, rtol=0)
+    req = RenderRequest(shape="sphere", facets=12, size=(64, 48), modes="all", scores=False,
+                        projection=projection)
+    monkeypatch.setattr(raster, "RUN_CHUNK", 1 << 30)     # one chunk
+    whole = render(req)
+    assert len(whole.gbuffer.runs.chunks) == 1
+    monkeypatch.setattr(raster, "RUN_CHUNK", 97)          # many chunks of whole runs
+    chunked = render(req)
+    assert len(chunked.gbuffer.runs.chunks) > 10
+    for m in whole.modes:
+        np.testing.assert_allclose(chunked.modes[m].values, whole.modes[m].values, atol=1e-15, rtol=0)
 
 
 def test_scanline_slerp_depends_on_screen_orientation_and_phong_does_not():

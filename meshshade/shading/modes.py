@@ -48,10 +48,6 @@ PHONG_MIN_LENGTH = 1e-8
 #: ~1e-14 relative accuracy, so those pixels use the explicit vector path.
 _PHONG_GRAM_MIN_S2 = 1e-2
 
-#: Pixels shaded at once by the chunked passes: bounds their temporaries
-#: (~100 bytes per pixel per array) whatever the image size.
-PIXEL_CHUNK = 1 << 20
-
 #: Edge or span normals closer to antiparallel than this (pi - theta) take the
 #: explicit vector path, with its face-normal arc fallback.
 _SLERP_FAST_MAX_ANGLE = np.pi - 1e-4
@@ -118,7 +114,8 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     sign = _run_sign(gbuf)
     if sign is not None:
         per_run *= sign
-    values = r.repeat(np.maximum(per_run, 0.0))
+    per_run = np.maximum(per_run, 0.0)
+    values = r.map(lambda c: c.repeat(per_run[c.a:c.b]))
     normal = None
     if ctx.want_normals:
         normal = fn[gbuf.face] * np.reshape(_pixel_sign(gbuf), (-1, 1))
@@ -220,6 +217,44 @@ def _phong_vector(gbuf, ctx, idx=None):
     return _toward_viewer(gbuf, n, idx), short
 
 
+def _phong_chunk(gbuf, ctx, c):
+    """Phong intensities (m,) of one run chunk by Duff's identity, and the chunk-relative
+    indices of pixels whose lerped normal is too short for the quadratic form."""
+    vid, vnt, light = c.vid, ctx.mesh.vertex_normals_t, ctx.light
+    q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
+    n0, dn = [], []
+    for axis in range(3):
+        corners = [vnt[axis][vid[k]] for k in range(3)]
+        if q is not None:
+            corners = [ck * qk for ck, qk in zip(corners, q)]
+        v0, dv = c.lerp(*corners)
+        n0.append(v0)
+        dn.append(dv)
+    a = n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2]
+    b2 = 2.0 * (n0[0] * dn[0] + n0[1] * dn[1] + n0[2] * dn[2])
+    cc = dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2]
+    d0 = light[0] * n0[0] + light[1] * n0[1] + light[2] * n0[2]
+    dd = light[0] * dn[0] + light[1] * dn[1] + light[2] * dn[2]
+    if not gbuf.all_front:
+        sign = gbuf.face_sign[c.face]
+        d0 *= sign
+        dd *= sign
+    values = c.expand(d0, dd)
+    # s^2 by Horner in the offset x, per pixel
+    s2 = c.repeat(cc)
+    s2 *= c.offset
+    s2 += c.repeat(b2)
+    s2 *= c.offset
+    s2 += c.repeat(a)
+    threshold = _PHONG_GRAM_MIN_S2
+    if gbuf.perspective:                              # compare the true s^2 = |M|^2 / Q^2
+        threshold = _PHONG_GRAM_MIN_S2 * gbuf.perspective_q[c.lo:c.hi] ** 2
+    hard = np.flatnonzero(s2 < threshold)
+    np.maximum(s2, threshold, out=s2)
+    values /= np.sqrt(s2, out=s2)
+    return values, hard
+
+
 def shade_phong(gbuf, ctx) -> ModeResult:
     """Phong normal interpolation: lerp the vertex normals, renormalise, light.
 
@@ -233,39 +268,13 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     vertex normals), the face normal is used; the count is in
     ``diagnostics["short_normal_fallback"]``.
     """
-    r = gbuf.runs
-    vid, vnt, light = r.vid, ctx.mesh.vertex_normals_t, ctx.light
-    q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
-    n0, dn = [], []
-    for axis in range(3):
-        corners = [vnt[axis][vid[k]] for k in range(3)]
-        if q is not None:
-            corners = [c * qk for c, qk in zip(corners, q)]
-        v0, dv = r.lerp(*corners)
-        n0.append(v0)
-        dn.append(dv)
-    a = n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2]
-    b2 = 2.0 * (n0[0] * dn[0] + n0[1] * dn[1] + n0[2] * dn[2])
-    c = dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2]
-    d0 = light[0] * n0[0] + light[1] * n0[1] + light[2] * n0[2]
-    dd = light[0] * dn[0] + light[1] * dn[1] + light[2] * dn[2]
-    sign = _run_sign(gbuf)
-    if sign is not None:
-        d0 *= sign
-        dd *= sign
-    values = r.expand(d0, dd)
-    # s^2 by Horner in the offset x, per pixel
-    s2 = r.repeat(c)
-    s2 *= r.offset
-    s2 += r.repeat(b2)
-    s2 *= r.offset
-    s2 += r.repeat(a)
-    threshold = _PHONG_GRAM_MIN_S2
-    if gbuf.perspective:                              # compare the true s^2 = |M|^2 / Q^2
-        threshold = _PHONG_GRAM_MIN_S2 * gbuf.perspective_q ** 2
-    hard = np.flatnonzero(s2 < threshold)
-    np.maximum(s2, threshold, out=s2)
-    values /= np.sqrt(s2, out=s2)
+    runs = gbuf.runs
+    values = np.empty(runs.n)
+    hard = [np.zeros(0, dtype=np.intp)]
+    for c in runs.chunks:
+        values[c.lo:c.hi], h = _phong_chunk(gbuf, ctx, c)
+        hard.append(h + c.lo)
+    hard = np.concatenate(hard)
     return _finish_fast("phong", gbuf, ctx, values, hard, _phong_vector, "short_normal_fallback")
 
 
@@ -378,17 +387,15 @@ def _sort3_slots(y):
 _SPAN_TOLERANCE = 1e-13
 
 
-def _slerp_runs(gbuf, ctx, a, b):
-    """Slerp intensities of the pixels of runs a..b by the scalar run-length form, and
-    the (absolute) indices of pixels that need the explicit vector path."""
-    runs, mesh = gbuf.runs, ctx.mesh
-    k = b - a
-    rf, length = runs.face[a:b], runs.length[a:b]
-    lo = int(runs.start[a])
-    hi = lo + int(length.sum())
-    ry = runs.row[a:b] + 0.5
+def _slerp_chunk(gbuf, ctx, c):
+    """Slerp intensities (m,) of one run chunk by the scalar run-length form, and the
+    indices (into the chunk's runs) of runs that need the explicit vector path."""
+    mesh = ctx.mesh
+    k = c.b - c.a
+    rf, length = c.face, c.length
+    ry = c.row + 0.5
     # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2
-    vid = runs.vid[:, a:b]
+    vid = c.vid
     X, Y = gbuf.xy[:, 0], gbuf.xy[:, 1]                                   # 1-D gathers beat (n, 2) rows
     oT, oM, oB = _sort3_slots([Y[vid[0]], Y[vid[1]], Y[vid[2]]])
     flat_vid, col_idx = vid.ravel(), np.arange(k)
@@ -438,13 +445,11 @@ def _slerp_runs(gbuf, ctx, a, b):
     # t = tan(s theta / 2) and r = 1 / (1 + t^2): sin(s theta) = 2 t r, cos(s theta) = 2 r - 1,
     # so I = c0 I_long + c1 I_short = 2 r (I_long + t K) - I_long, K = (I_short - cos theta
     # I_long) / sin theta (c1 = sin(s theta) / sin theta, c0 = cos(s theta) - cos theta c1)
-    def rep(per_run):
-        return runs.repeat(per_run, a, b)
-
-    s0 = (runs.col[a:b] + 0.5 - x_long) * inv_width
+    rep = c.repeat
+    s0 = (c.col + 0.5 - x_long) * inv_width
     s_last = s0 + inv_width * (length - 1)
     half = 0.5 * th_s
-    offset = runs.offset[lo:hi]
+    offset = c.offset
     clip = bool(np.any((np.minimum(s0, s_last) < -_SPAN_TOLERANCE) | (np.maximum(s0, s_last) > 1 + _SPAN_TOLERANCE)))
     if clip or gbuf.perspective:
         s = rep(inv_width)
@@ -469,8 +474,7 @@ def _slerp_runs(gbuf, ctx, a, b):
     values += rep(2.0 * l_long)
     values *= r
     values -= rep(l_long)
-    hard = runs.pixels_of(np.flatnonzero(hard_run) + a)
-    return lo, hi, values, hard
+    return values, np.flatnonzero(hard_run)
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
@@ -491,18 +495,13 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     slerps used it).
     """
     runs = gbuf.runs
-    n_pix, n_runs = gbuf.face.size, runs.start.size
-    values = np.empty(n_pix)
-    hard_parts = [np.zeros(0, dtype=np.intp)]
-    # bounded memory: chunks of whole runs, about PIXEL_CHUNK pixels each
-    cuts = np.searchsorted(runs.start, np.arange(PIXEL_CHUNK, n_pix, PIXEL_CHUNK))
-    bounds = np.unique(np.concatenate([[0], cuts, [n_runs]]))
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        lo, hi, chunk, hard = _slerp_runs(gbuf, ctx, int(a), int(b))
-        values[lo:hi] = chunk
-        hard_parts.append(hard)
+    values = np.empty(runs.n)
+    hard = [np.zeros(0, dtype=np.intp)]
+    for c in runs.chunks:
+        values[c.lo:c.hi], hard_runs = _slerp_chunk(gbuf, ctx, c)
+        hard.append(runs.pixels_of(hard_runs + c.a))
     np.maximum(values, 0.0, out=values)
-    return _finish_fast("slerp", gbuf, ctx, values, np.concatenate(hard_parts), slerp_normals,
+    return _finish_fast("slerp", gbuf, ctx, values, np.concatenate(hard), slerp_normals,
                         "antiparallel_fallback")
 
 
