@@ -406,7 +406,7 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
             winding_number(eye, mesh.vertices, mesh.faces) > 0.5
         cull = closed and not eye_inside
         gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, mesh.faces, camera.size,
-                         cull_back=cull, perspective=camera.projection == "perspective")
+                         cull_back=cull, perspective=camera.projection == "perspective", faces_t=mesh.faces_t)
     diagnostics = dict(back_face_culling=bool(cull), eye_inside_closed_mesh=bool(eye_inside),
                        degenerate_faces=gbuf.stats.faces_degenerate, culled_faces=gbuf.stats.faces_culled,
                        covered_pixels=int(gbuf.pixel.size))

@@ -55,11 +55,13 @@ class RasterStats:
 
 @dataclass(frozen=True)
 class _FaceSetup:
-    """Per-face raster set-up, float64: corner coordinates (3, F) and doubled signed area."""
+    """Per-face raster set-up, float64: corner coordinates (3, F), doubled signed area (F,),
+    and the corner vertex indices (3, F) intp."""
 
     x: np.ndarray
     y: np.ndarray
     area2: np.ndarray
+    faces_t: np.ndarray
 
     def planes(self, face: np.ndarray) -> tuple[np.ndarray, ...]:
         """Barycentric planes of the faces ``face`` (k,): (a1, b1, a2, b2, x0, y0), each
@@ -283,9 +285,10 @@ class GBuffer:
         """Image shape (H, W)."""
         return self.size[1], self.size[0]
 
-    @cached_property
+    @property
     def faces_t(self) -> np.ndarray:
-        return np.ascontiguousarray(self.faces.T)
+        """(3, F) intp, corner k of every face."""
+        return self.setup.faces_t
 
     @cached_property
     def face_id(self) -> np.ndarray:
@@ -448,7 +451,7 @@ def _face_setup(xy, faces_t) -> _FaceSetup:
     y = np.stack([xy[:, 1][faces_t[k]] for k in range(3)])
     # relative to vertex 0 (NUMERICS.md: float64 set-up relative to one vertex)
     area2 = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
-    return _FaceSetup(x, y, area2)
+    return _FaceSetup(x, y, area2, faces_t)
 
 
 def _sort3(y, x):
@@ -463,37 +466,28 @@ def _sort3(y, x):
     return (ya, yb, yc), (xa, xb, xc)
 
 
-def _half_edges(long_left, T, M, B):
-    """Left and right bounding edges of each face's upper (above M) and lower half.
+def _edge_table(T, M, B):
+    """The three edges of each face, from their upper endpoints: the long edge T->B,
+    then T->M (bounding the upper half), then M->B (the lower half).
 
     Parameters
     ----------
-    long_left : (f,) bool, the long edge T->B bounds the spans on the left.
     T, M, B : pairs (x, y) of (f,) float64, the corners sorted by raster y.
 
     Returns
     -------
-    left, right : tuples (a_x, a_y, d_x, d_y, slope) of (2f,) float64, indexed by
-        2 * face + half; a is the edge's upper endpoint, d = b - a and slope = d_x / d_y
-        (non-finite for a horizontal edge, which bounds no span).
+    (a_x, a_y, d_x, d_y, slope), each (3f,) float64, indexed by ``edge * f + face``;
+    a is the upper endpoint, d = b - a and slope = d_x / d_y (non-finite for a
+    horizontal edge, which bounds no span).
     """
-    def edge(a, b):
-        return a[0], a[1], b[0] - a[0], b[1] - a[1]
-
-    long = edge(T, B)
-    short = [edge(T, M), edge(M, B)]
-    out = []
-    for take_long in (long_left, ~long_left):
-        parts = []
-        for k in range(4):
-            v = np.empty(2 * long_left.size)
-            v[0::2] = np.where(take_long, long[k], short[0][k])
-            v[1::2] = np.where(take_long, long[k], short[1][k])
-            parts.append(v)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            parts.append(parts[2] / parts[3])
-        out.append(tuple(parts))
-    return out[0], out[1]
+    ax = np.concatenate([T[0], T[0], M[0]])
+    ay = np.concatenate([T[1], T[1], M[1]])
+    dx = np.concatenate([B[0], M[0], B[0]])
+    dx -= ax
+    dy = np.concatenate([B[1], M[1], B[1]])
+    dy -= ay
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return ax, ay, dx, dy, dx / dy
 
 
 def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull_back: bool = False,
@@ -517,9 +511,9 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
     """
     width, height = size
     faces = np.asarray(faces, dtype=np.intp)
-    faces_t = np.ascontiguousarray(faces.T)
     if setup is None:
-        setup = _face_setup(xy, faces_t)
+        setup = _face_setup(xy, np.ascontiguousarray(faces.T))
+    faces_t = setup.faces_t
     n_deg = n_cull = n_spans = n_frags = 0
     for start in range(0, len(faces), FACE_BATCH):
         stop = min(start + FACE_BATCH, len(faces))
@@ -559,25 +553,33 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         total_rows = int(rows.sum())
         if total_rows == 0:
             continue
-        # ---- the bounding edges of each half (0: above M, 1: below M), per face: the
-        # long edge T->B and the short edge T->M or M->B, each from its upper endpoint
-        # a with d = b - a, so that spans gather 2f-sized tables instead of choosing per span
-        left, right = _half_edges(long_left, (xT, yT), (xM, yM), (xB, yB))
+        # ---- the three edges of every face, so that spans gather their bounding edges
+        # from one 3f-sized table instead of choosing each field per span
+        edges = _edge_table((xT, yT), (xM, yM), (xB, yB))
         # ---- spans: one per (triangle, row)
-        s_tri = np.repeat(np.arange(len(fid)), rows)
+        n_f = len(fid)
+        s_tri = np.repeat(np.arange(n_f), rows)
         first = np.cumsum(rows) - rows
         s_row = np.repeat(j0 - first, rows)
         s_row += np.arange(total_rows)
         yc = s_row + 0.5
-        half = 2 * s_tri
-        half += yc >= yM[s_tri]
-        Lax, Lay, Ldx, Ldy, Lk = (t[half] for t in left)
-        Rax, Ray, Rdx, Rdy, Rk = (t[half] for t in right)
+        # the short edge of the span's half: T->M (edge 1) above M, M->B (edge 2) below
+        short = (yc >= yM[s_tri]).astype(np.intp)
+        short += 1
+        short *= n_f
+        short += s_tri
+        ll = long_left[s_tri]
+        e_left = np.where(ll, s_tri, short)
+        e_right = np.where(ll, short, s_tri)
+        Lax, Lay, Ldx, Ldy, Lk = (t[e_left] for t in edges)
+        Rax, Ray, Rdx, Rdy, Rk = (t[e_right] for t in edges)
         with np.errstate(invalid="ignore"):
             xl = Lax + (yc - Lay) * Lk
             xr = Rax + (yc - Ray) * Rk
-        xl = np.nan_to_num(xl, nan=0.0, posinf=width + 1.0, neginf=-1.0)
-        xr = np.nan_to_num(xr, nan=0.0, posinf=width + 1.0, neginf=-1.0)
+        # only an overflowing slope can give NaN (0 * inf); infinities are clipped below
+        for est in (xl, xr):
+            if np.isnan(est).any():
+                est[np.isnan(est)] = 0.0
         # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations
         # as ``_edge`` (so shared edges agree bit for bit); the row term is shared by
         # the two evaluations on each side
@@ -628,7 +630,8 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
 
 
 def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth: np.ndarray,
-              faces: np.ndarray, size, cull_back: bool = False, perspective: bool = False) -> GBuffer:
+              faces: np.ndarray, size, cull_back: bool = False, perspective: bool = False,
+              faces_t: np.ndarray | None = None) -> GBuffer:
     """Rasterize triangles into a ``GBuffer``.
 
     Parameters
@@ -649,6 +652,8 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
         camera outside; everything else is drawn two-sided).
     perspective : bool
         Make the weights perspective-correct.
+    faces_t : (3, F) intp, optional
+        ``faces`` transposed and contiguous, when the caller has it cached (``Mesh.faces_t``).
 
     Returns
     -------
@@ -659,7 +664,7 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
     zbuf = np.full(width * height, _EMPTY, dtype=np.uint64)
     stats = None
     little = sys.byteorder == "little"
-    ft = np.ascontiguousarray(faces.T)                          # (3, F): 1-D gathers are fastest
+    ft = np.ascontiguousarray(faces.T) if faces_t is None else faces_t    # (3, F): 1-D gathers
     setup = _face_setup(xy, ft)
     for item in fragments(xy, depth01, faces, size, cull_back, setup=setup):
         if isinstance(item, RasterStats):
