@@ -256,7 +256,8 @@ def main():
     path = args.out / f"{results['date']}.json"
     path.write_text(json.dumps(results, indent=2) + "\n")
     print_table(results)
-    print(f"\nwrote {path.relative_to(ROOT)} in {results['wall_s']:.0f} s")
+    shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+    print(f"\nwrote {shown} in {results['wall_s']:.0f} s")
 
 
 def evaluate_targets(res) -> list[dict]:

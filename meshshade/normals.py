@@ -30,6 +30,10 @@ WEIGHTINGS = ("uniform", "area", "angle", "max")
 #: Welding tolerance, as a fraction of the bounding-box diagonal.
 WELD_TOL = 1e-9
 
+#: Faces per batch in the per-mesh tables (face normals, closedness, edge angles):
+#: bounds their temporaries on meshes of millions of faces.
+TABLE_BATCH = 1 << 20
+
 
 def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     """Map vertices to welded ids by position.
@@ -70,15 +74,21 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """
     v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)      # (3, V): 1-D gathers
     ft = np.ascontiguousarray(np.asarray(faces, dtype=np.intp).T)
-    p = [[v[axis][ft[k]] for axis in range(3)] for k in range(3)]
-    e1 = [p[1][a] - p[0][a] for a in range(3)]
-    e2 = [p[2][a] - p[0][a] for a in range(3)]
-    n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
-    length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-    scale = np.sqrt((e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]) * (e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2]))
-    good = length > 1e-14 * scale
-    inv = np.divide(1.0, length, out=np.zeros_like(length), where=good)
-    return np.stack([c * inv for c in n], axis=1)
+    out = np.empty((ft.shape[1], 3))
+    for lo in range(0, ft.shape[1], TABLE_BATCH):                    # bounded temporaries
+        sl = slice(lo, lo + TABLE_BATCH)
+        p = [[v[axis][ft[k, sl]] for axis in range(3)] for k in range(3)]
+        e1 = [p[1][a] - p[0][a] for a in range(3)]
+        e2 = [p[2][a] - p[0][a] for a in range(3)]
+        n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
+        length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        scale = np.sqrt((e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2])
+                        * (e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2]))
+        good = length > 1e-14 * scale
+        inv = np.divide(1.0, length, out=np.zeros_like(length), where=good)
+        for a in range(3):
+            out[sl, a] = n[a] * inv
+    return out
 
 
 def corner_weights(vertices: np.ndarray, faces: np.ndarray, weighting: str) -> np.ndarray:
@@ -180,14 +190,18 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     welded = weld(vertices)
     n = int(welded.max()) + 1
     ids = np.ascontiguousarray(welded[f].T)                  # (3, F)
-    a = ids.reshape(-1).astype(np.int64)
-    b = ids[[1, 2, 0]].reshape(-1).astype(np.int64)
-    if np.any(a == b) or a.size % 2:
+    if f.size % 2:
         return False
     # one sort: undirected edge key, with the direction in the lowest bit. Closed and
     # consistently wound <=> the sorted keys come in pairs (k, 0), (k, 1) (an edge used
     # more than twice puts two equal directions into one pair)
-    key = (np.minimum(a, b) * n + np.maximum(a, b)) * 2 + (a > b)
+    key = np.empty(f.size, dtype=np.int64)
+    for k in range(3):
+        a, b = ids[k].astype(np.int64), ids[(k + 1) % 3].astype(np.int64)
+        if np.any(a == b):
+            return False
+        key[k * len(f):(k + 1) * len(f)] = (np.minimum(a, b) * n + np.maximum(a, b)) * 2 + (a > b)
+    del ids
     key.sort()
     edge, direction = key >> 1, key & 1
     if not (np.all(edge[0::2] == edge[1::2]) and np.all(direction[0::2] == 0) and np.all(direction[1::2] == 1)):
@@ -198,10 +212,14 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     used[f] = True
     v = np.ascontiguousarray(v.T)
     v -= v[:, used].mean(axis=1)[:, None]
-    p = [[v[axis][f[:, k]] for axis in range(3)] for k in range(3)]
-    cross = [p[1][1] * p[2][2] - p[1][2] * p[2][1], p[1][2] * p[2][0] - p[1][0] * p[2][2],
-             p[1][0] * p[2][1] - p[1][1] * p[2][0]]
-    volume = float((p[0][0] * cross[0] + p[0][1] * cross[1] + p[0][2] * cross[2]).sum()) / 6
+    ft = np.ascontiguousarray(f.T)
+    volume = 0.0
+    for lo in range(0, len(f), TABLE_BATCH):                         # bounded temporaries
+        sl = slice(lo, lo + TABLE_BATCH)
+        p = [[v[axis][ft[k, sl]] for axis in range(3)] for k in range(3)]
+        cross = [p[1][1] * p[2][2] - p[1][2] * p[2][1], p[1][2] * p[2][0] - p[1][0] * p[2][2],
+                 p[1][0] * p[2][1] - p[1][1] * p[2][0]]
+        volume += float((p[0][0] * cross[0] + p[0][1] * cross[1] + p[0][2] * cross[2]).sum()) / 6
     return bool(volume > 0)
 
 

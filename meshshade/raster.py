@@ -55,13 +55,22 @@ class RasterStats:
 
 @dataclass(frozen=True)
 class _FaceSetup:
-    """Per-face raster set-up, float64: corner coordinates (3, F), doubled signed area (F,),
-    and the corner vertex indices (3, F) intp."""
+    """Per-face raster set-up: vertex raster coordinates X, Y (V,) float64, the corner
+    vertex indices (3, F) intp, and the doubled signed areas (F,) float64 (filled batch
+    by batch as the rasterizer sets the faces up, so no (3, F) coordinate table is kept)."""
 
-    x: np.ndarray
-    y: np.ndarray
-    area2: np.ndarray
+    X: np.ndarray
+    Y: np.ndarray
     faces_t: np.ndarray
+    area2: np.ndarray
+
+    def corners(self, face) -> tuple[np.ndarray, np.ndarray]:
+        """Corner coordinates x, y, each (3, k) float64, of the faces ``face`` (an index
+        array or a slice)."""
+        ft = self.faces_t
+        x = np.stack([self.X[ft[k][face]] for k in range(3)])
+        y = np.stack([self.Y[ft[k][face]] for k in range(3)])
+        return x, y
 
     def planes(self, face: np.ndarray) -> tuple[np.ndarray, ...]:
         """Barycentric planes of the faces ``face`` (k,): (a1, b1, a2, b2, x0, y0), each
@@ -71,9 +80,9 @@ class _FaceSetup:
         Built for the faces asked for only: a fine mesh has more faces than a frame
         has runs. Degenerate faces give non-finite values; they never win a pixel.
         """
-        x0, y0 = self.x[0][face], self.y[0][face]
-        ex1, ey1 = self.x[1][face] - x0, self.y[1][face] - y0
-        ex2, ey2 = self.x[2][face] - x0, self.y[2][face] - y0
+        (x0, x1, x2), (y0, y1, y2) = self.corners(face)
+        ex1, ey1 = x1 - x0, y1 - y0
+        ex2, ey2 = x2 - x0, y2 - y0
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / self.area2[face]
             return ey2 * inv, -ex2 * inv, -ey1 * inv, ex1 * inv, x0, y0
@@ -447,11 +456,14 @@ def _edge(ax, ay, bx, by, px, py):
 
 
 def _face_setup(xy, faces_t) -> _FaceSetup:
-    x = np.stack([xy[:, 0][faces_t[k]] for k in range(3)])   # (3, F), 1-D gathers
-    y = np.stack([xy[:, 1][faces_t[k]] for k in range(3)])
-    # relative to vertex 0 (NUMERICS.md: float64 set-up relative to one vertex)
-    area2 = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
-    return _FaceSetup(x, y, area2, faces_t)
+    return _FaceSetup(np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), faces_t,
+                      np.empty(faces_t.shape[1]))
+
+
+def _area2(x, y):
+    """Doubled signed area (k,) of triangles with corners x, y (3, k), relative to corner 0
+    (NUMERICS.md: float64 set-up relative to one vertex); < 0 for front faces on the raster."""
+    return (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
 
 
 def _sort3(y, x):
@@ -517,8 +529,9 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
     n_deg = n_cull = n_spans = n_frags = 0
     for start in range(0, len(faces), FACE_BATCH):
         stop = min(start + FACE_BATCH, len(faces))
+        x, y = setup.corners(slice(start, stop))
         area2 = setup.area2[start:stop]
-        x, y = setup.x[:, start:stop], setup.y[:, start:stop]
+        area2[:] = _area2(x, y)
         d = np.stack([depth01[faces_t[k, start:stop]] for k in range(3)])
         finite = np.isfinite(area2) & np.all(np.isfinite(d), axis=0)
         degenerate = ~finite | (area2 == 0)

@@ -1,0 +1,128 @@
+"""Write the README's Performance figures from a benchmark results file.
+
+    python benchmarks/readme.py [benchmarks/results/<date>.json]
+
+Replaces the text between ``<!-- perf:begin -->`` and ``<!-- perf:end -->`` in
+README.md with the tables and the lists of met and missed targets, so that the
+README states exactly what the committed results file holds (the newest one by
+default). Nothing is rounded in favour of a target: "met" is the benchmark's own
+verdict, value <= limit.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+README = HERE.parent / "README.md"
+BEGIN, END = "<!-- perf:begin -->", "<!-- perf:end -->"
+
+
+def _scene_rows(res: dict) -> list[str]:
+    rows = ["| scene | ours, 4 modes (ms) | VTK, 4 renders (ms) | ratio | ours Phong (ms) | VTK Phong (ms) "
+            "| ratio | pass ÷ floor: flat / Gouraud / Phong / slerp | floor (ms) | cold ÷ steady |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
+    for sc in res["scenes"]:
+        r = sc["ratios"]
+        passes = " / ".join(f"{r[f'{m}_pass_vs_floor']:.2f}" for m in ("flat", "gouraud", "phong", "slerp"))
+        cold = f"{r['cold_vs_steady']:.2f}" if "cold_vs_steady" in r else "n/a"
+        rows.append(f"| {sc['scene']} @ {sc['size'][0]}² | {sc['ours_4mode']['total']['median_ms']:.1f} "
+                    f"| {sc['vtk_4renders']['median_ms']:.1f} | **{r['4mode_vs_vtk']:.2f}** "
+                    f"| {sc['ours_phong']['total']['median_ms']:.1f} | {sc['vtk_phong']['median_ms']:.1f} "
+                    f"| **{r['phong_vs_vtk']:.2f}** | {passes} | {sc['floor']['median_ms']:.1f} | {cold} |")
+    return rows
+
+
+def _stage_rows(res: dict) -> list[str]:
+    stages = ("rasterize", "runs", "shade:flat", "shade:gouraud", "shade:phong", "shade:slerp")
+    rows = ["| scene | " + " | ".join(s.replace("shade:", "") for s in stages) + " |",
+            "|---|" + "---|" * len(stages)]
+    for sc in res["scenes"]:
+        st = sc["ours_4mode"]["stages"]
+        cells = [f"{st[s]['median_ms']:.1f}" if s in st else "–" for s in stages]
+        rows.append(f"| {sc['scene']} @ {sc['size'][0]}² | " + " | ".join(cells) + " |")
+    return rows
+
+
+def _accuracy_rows(res: dict) -> list[str]:
+    by = {}
+    for row in res["accuracy_cost"]:
+        by.setdefault(row["facets"], {})[row["mode"]] = row
+    rows = ["| facets | flat | Gouraud | Phong | slerp |", "|---|---|---|---|---|"]
+    for f, modes in sorted(by.items()):
+        cells = [f"{modes[m]['psnr_surface']:.1f} dB, {modes[m]['standalone_ms']:.1f} ms"
+                 for m in ("flat", "gouraud", "phong", "slerp")]
+        rows.append(f"| {f} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def render(res: dict) -> str:
+    m = res["machine"]
+    fresh = [sc for sc in res["scenes"] if "peak_rss_mb" in sc.get("fresh_process", {})]
+    out = [f"Measured on {res['date']}: {m['cpu']} ({m['cores']} cores), Python {m['python']}, "
+           f"NumPy {m['numpy']}, VTK {m['vtk']} (EGL), {m['platform']}. Median of {res['runs']} runs.", ""]
+    out += _scene_rows(res)
+    out += ["", "Our stages in the 4-mode frame (median ms; `runs` builds the G-buffer's runs and chunks):", ""]
+    out += _stage_rows(res)
+    out += [""]
+    if fresh:
+        out.append("Fresh process (default allocator): " + "; ".join(
+            f"{sc['scene']} @ {sc['size'][0]}²: import {sc['fresh_process'].get('import_ms', float('nan')):.0f} ms, "
+            f"cold {sc['fresh_process']['cold_ms']:.0f} ms, steady {sc['fresh_process']['steady_ms']:.0f} ms, "
+            f"peak RSS {sc['fresh_process']['peak_rss_mb'] / 1024:.2f} GB" for sc in fresh) + ".")
+        out.append("")
+    big = res.get("big_mesh")
+    if big and "peak_rss_mb" in big:
+        out.append(f"Largest mesh: {big['triangles']:,} triangles at {big['size'][0]}², 4 modes, in a fresh "
+                   f"process: peak RSS {big['peak_rss_mb'] / 1024:.2f} GB (mesh and its tables alone "
+                   f"{big['mesh_rss_mb'] / 1024:.2f} GB), frame {big['cold_ms'] / 1e3:.1f} s.")
+        out.append("")
+    g = res["growth"]
+    out.append(f"Time growth over {g['sizes'][0]}²…{g['sizes'][-1]}² (40k triangles): exponent "
+               f"{g['exponent']:.2f}. `meshshade --help`: {res['cli']['help']['median_ms']:.0f} ms; "
+               f"`meshshade render sphere` end to end, with scores and files: "
+               f"{res['cli']['render_sphere']['median_ms'] / 1e3:.1f} s.")
+    out.append("")
+    missed = [t for t in res["targets"] if not t["met"]]
+    met = [t for t in res["targets"] if t["met"]]
+    out.append("**Targets missed in this run:**" if missed else "**Every plain target is met in this run.**")
+    out.append("")
+    for t in missed:
+        out.append(f"- {t['target']}: {t['value']:.2f} (target ≤ {t['limit']:g})")
+    if missed:
+        out.append("")
+    out.append("Met in the same run: " + "; ".join(
+        f"{t['target']} {t['value']:.2f} (≤ {t['limit']:g}"
+        + (f", stretch ≤ {t['stretch']:g} {'met' if t['stretch_met'] else 'missed'}" if t["stretch"] is not None
+           else "") + ")" for t in met) + ".")
+    out += ["", "**What accuracy costs** (sphere at 512², standalone time = raster + one pass, surface PSNR), "
+            "from the same run — the table the sweep report plots:", ""]
+    out += _accuracy_rows(res)
+    return "\n".join(out)
+
+
+def main(argv: list[str]) -> int:
+    if argv:
+        path = Path(argv[0])
+    else:
+        files = sorted((HERE / "results").glob("*.json"))
+        if not files:
+            print("no results file in benchmarks/results; run python benchmarks/run.py first", file=sys.stderr)
+            return 2
+        path = files[-1]
+    res = json.loads(path.read_text())
+    text = README.read_text()
+    if BEGIN not in text or END not in text:
+        print(f"README.md has no {BEGIN} ... {END} block", file=sys.stderr)
+        return 2
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    README.write_text(head + BEGIN + "\n" + render(res) + "\n" + END + tail)
+    print(f"README.md Performance figures written from {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
