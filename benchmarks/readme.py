@@ -76,7 +76,7 @@ def render(res: dict) -> str:
     big = res.get("big_mesh")
     if big and "peak_rss_mb" in big:
         out.append(f"Largest mesh: {big['triangles']:,} triangles at {big['size'][0]}², 4 modes, in a fresh "
-                   f"process: peak RSS {big['peak_rss_mb'] / 1024:.2f} GB (mesh and its tables alone "
+                   f"process: peak RSS {big['peak_rss_mb'] / 1024:.2f} GB (the loaded mesh alone "
                    f"{big['mesh_rss_mb'] / 1024:.2f} GB), frame {big['cold_ms'] / 1e3:.1f} s.")
         out.append("")
     g = res["growth"]
@@ -86,20 +86,22 @@ def render(res: dict) -> str:
                f"{res['cli']['render_sphere']['median_ms'] / 1e3:.1f} s.")
     out.append("")
     missed = [t for t in res["targets"] if not t["met"]]
-    met = [t for t in res["targets"] if t["met"]]
     out.append("**Targets missed in this run:**" if missed else "**Every plain target is met in this run.**")
     out.append("")
     for t in missed:
         out.append(f"- {t['target']}: {t['value']:.2f} (target ≤ {t['limit']:g})")
     if missed:
         out.append("")
-    out.append("Met in the same run: " + "; ".join(
-        f"{t['target']} {t['value']:.2f} (≤ {t['limit']:g}"
-        + (f", stretch ≤ {t['stretch']:g} {'met' if t['stretch_met'] else 'missed'}" if t["stretch"] is not None
-           else "") + ")" for t in met) + ".")
+    out += ["Every target of the run (value ≤ limit is met):", "",
+            "| target | measured | limit | met | stretch |", "|---|---|---|---|---|"]
+    for t in res["targets"]:
+        stretch = "" if t["stretch"] is None else f"≤ {t['stretch']:g}: {'met' if t['stretch_met'] else 'missed'}"
+        out.append(f"| {t['target']} | {t['value']:.2f} | {t['limit']:g} | {'yes' if t['met'] else '**no**'} "
+                   f"| {stretch} |")
     out += ["", "**What accuracy costs** (sphere at 512², standalone time = raster + one pass, surface PSNR), "
             "from the same run — the table the sweep report plots:", ""]
     out += _accuracy_rows(res)
+    out += ["", "Read across a row for the cost of a mode, down a column for the cost of facets."]
     return "\n".join(out)
 
 

@@ -21,6 +21,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -43,6 +44,7 @@ from meshshade.pipeline import DEFAULT_LIGHT, RenderRequest, _Clock, render, sha
 
 MODES4 = ("flat", "gouraud", "phong", "slerp")
 SCENES = {"360": 20, "40k": 202, "1M": 1002}          # UV-sphere facets: f (f - 2) triangles
+BIG = 2238                                             # 5 004 168 triangles: the memory bound
 SIZES = (512, 2048)
 
 
@@ -117,38 +119,83 @@ def bench_vtk(vtk: VTKScene, runs):
 # ---------------------------------------------------------------- fresh-process figures
 CHILD = r"""
 import json, sys, time
-t_import = time.perf_counter()
 sys.path.insert(0, {root!r})
 import numpy as np
-from assets_gen import Sphere
+t0 = time.perf_counter()
 from meshshade.camera import frame_camera
 from meshshade.mesh import Mesh
 from meshshade.pipeline import DEFAULT_LIGHT, shade_mesh
-m = Sphere(1.0).tessellate({facets})
-mesh = Mesh(np.array(m.vertices), np.array(m.faces), np.array(m.vertex_normals))
-del m   # the trimesh object is not part of a frame
+t_import = time.perf_counter() - t0
+z = np.load({mesh!r})
+mesh = Mesh(z["vertices"], z["faces"], z["normals"])
+del z
+hwm = lambda: int([l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]) / 1024
+mesh_rss = hwm()
 cam = frame_camera(np.zeros(3), 1.0, ({size}, {size}))
 modes = ("flat", "gouraud", "phong", "slerp")
 t0 = time.perf_counter(); shade_mesh(mesh, cam, DEFAULT_LIGHT, modes); cold = time.perf_counter() - t0
 steady = []
-for _ in range(7):
+for _ in range({steady}):
     t0 = time.perf_counter(); shade_mesh(mesh, cam, DEFAULT_LIGHT, modes); steady.append(time.perf_counter() - t0)
 # VmHWM, not ru_maxrss: ru_maxrss survives fork+exec from the (large) parent
-hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")][0].split()[1]
-print(json.dumps({{"cold_ms": cold * 1e3, "steady_ms": float(np.median(steady)) * 1e3,
-                  "peak_rss_mb": int(hwm) / 1024}}))
+print(json.dumps({{"import_ms": t_import * 1e3, "cold_ms": cold * 1e3,
+                  "steady_ms": float(np.median(steady)) * 1e3 if steady else None,
+                  "peak_rss_mb": hwm(), "mesh_rss_mb": mesh_rss}}))
 """
 
 
-def fresh_process(facets, size):
+def mesh_file(mesh, facets: int) -> str:
+    """The mesh as an .npz in the temp directory, so fresh processes load it in a fraction
+    of a second instead of tessellating it again (the trimesh build is not part of a frame)."""
+    path = Path(tempfile.gettempdir()) / f"meshshade-bench-sphere-{facets}.npz"
+    np.savez(path, vertices=mesh.vertices, faces=mesh.faces, normals=mesh.vertex_normals)
+    return str(path)
+
+
+def one_fresh_process(mesh_path: str, size: int, steady: int) -> dict:
     # a user's process: the default allocator (no MALLOC_* settings), so RSS and the
     # cold frame are what they would see
     env = {k: v for k, v in os.environ.items() if k not in MALLOC_ENV}
-    out = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT), facets=facets, size=size)],
-                         capture_output=True, text=True, env=env, timeout=600)
+    code = CHILD.format(root=str(ROOT), mesh=mesh_path, size=size, steady=steady)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
     if out.returncode:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else "failed"}
     return json.loads(out.stdout)
+
+
+def fresh_process(mesh_path: str, size: int, runs: int) -> dict:
+    """Cold first frame, steady frames and peak RSS, each the median over ``runs`` fresh
+    processes (a single cold frame is one sample, at the mercy of the other core)."""
+    got = [one_fresh_process(mesh_path, size, steady=3) for _ in range(runs)]
+    ok = [g for g in got if "error" not in g]
+    if not ok:
+        return got[0]
+    out = {k: float(np.median([g[k] for g in ok])) for k in ("import_ms", "cold_ms", "steady_ms", "peak_rss_mb",
+                                                           "mesh_rss_mb")}
+    out["cold_ratio_min_max"] = [min(g["cold_ms"] / g["steady_ms"] for g in ok),
+                                 max(g["cold_ms"] / g["steady_ms"] for g in ok)]
+    out["processes"] = len(ok)
+    return out
+
+
+def big_mesh() -> dict:
+    """Peak RSS of one 4-mode frame of a 5M-triangle sphere at 2048^2 in a fresh process
+    (a memory figure, so one process; its frame time is a single cold sample)."""
+    from assets_gen import Sphere
+
+    import hashlib
+
+    # cached across runs (the build takes seconds), keyed by the tessellation code
+    tag = hashlib.sha256((ROOT / "assets_gen" / "surfaces.py").read_bytes()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"meshshade-bench-sphere-{BIG}-{tag}.npz"
+    if not path.exists():
+        m = Sphere(1.0).tessellate(BIG)
+        np.savez(path, vertices=np.asarray(m.vertices), faces=np.asarray(m.faces),
+                 normals=np.asarray(m.vertex_normals))
+        del m
+    out = one_fresh_process(str(path), 2048, steady=0)
+    out.update(triangles=BIG * (BIG - 2), size=[2048, 2048])
+    return out
 
 
 def wall(cmd, runs):
@@ -229,7 +276,7 @@ def main():
             cover = out.gbuffer.mask
             agree = float(np.mean(np.abs(img[cover] - ours[cover])))
             floor = floor_pass(size, runs)
-            fresh = fresh_process(facets, size)
+            fresh = fresh_process(mesh_file(mesh, facets), size, runs)
             scene = {"scene": name, "triangles": int(len(mesh.faces)), "size": [size, size], "ours_4mode": four,
                      "ours_phong": phong, "vtk_4renders": vtk_four, "vtk_phong": vtk_phong, "floor": floor,
                      "fresh_process": fresh, "phong_vs_vtk_mean_abs": agree}
@@ -246,6 +293,7 @@ def main():
                   f"VTK 4 renders {vtk_four['median_ms']:8.1f} ms (ratio {r['4mode_vs_vtk']:.2f}); "
                   f"Phong {phong['total']['median_ms']:7.1f} vs {vtk_phong['median_ms']:7.1f} ms "
                   f"(ratio {r['phong_vs_vtk']:.2f}); |ours - VTK| {agree * 255:.2f}/255", flush=True)
+    results["big_mesh"] = big_mesh()
     results["growth"] = growth_exponent(sphere_mesh(SCENES["40k"]), runs)
     results["accuracy_cost"] = accuracy_cost(runs)
     results["cli"] = {"help": wall([*cli(), "--help"], runs),
@@ -283,6 +331,9 @@ def evaluate_targets(res) -> list[dict]:
         if sc["triangles"] >= 1_000_000 and sc["size"][0] == 2048 and "peak_rss_mb" in sc["fresh_process"]:
             add(f"peak RSS (GB), {tag}", sc["fresh_process"]["peak_rss_mb"] / 1024, 1.0)
         add(f"Phong vs VTK mean |diff| (/255), {tag}", sc["phong_vs_vtk_mean_abs"] * 255, 1.0)
+    big = res.get("big_mesh", {})
+    if "peak_rss_mb" in big:
+        add(f"peak RSS (GB), {big['triangles'] / 1e6:.0f}M tris @ 2048^2", big["peak_rss_mb"] / 1024, 2.0)
     add("meshshade --help (s)", res["cli"]["help"]["median_ms"] / 1e3, 0.3)
     add("time growth exponent, 256^2..2048^2", res["growth"]["exponent"], 1.2, 1.1)
     return rows
