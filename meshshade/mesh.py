@@ -98,6 +98,12 @@ class Mesh:
         """(cos theta, 1 / sin theta) of ``edge_angles``, each (3, F); 1/sin is 0
         where theta = 0 (equal normals, where slerp is exact with c0 = 1, c1 = 0)."""
         from .kernels import sin_cos
+        from .normals import TABLE_BATCH
 
-        s, c = sin_cos(self.edge_angles)
-        return c, np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)
+        a = self.edge_angles.ravel()
+        cos, inv_sin = np.empty(a.size), np.zeros(a.size)
+        for lo in range(0, a.size, TABLE_BATCH):                     # bounded temporaries
+            sl = slice(lo, lo + TABLE_BATCH)
+            s, cos[sl] = sin_cos(a[sl])
+            np.divide(1.0, s, out=inv_sin[sl], where=s > 0)
+        return cos.reshape(3, -1), inv_sin.reshape(3, -1)

@@ -31,8 +31,9 @@ WEIGHTINGS = ("uniform", "area", "angle", "max")
 WELD_TOL = 1e-9
 
 #: Faces per batch in the per-mesh tables (face normals, closedness, edge angles):
-#: bounds their temporaries on meshes of millions of faces.
-TABLE_BATCH = 1 << 20
+#: bounds their temporaries on meshes of millions of faces, and keeps them in cache
+#: and reused instead of faulting in fresh pages on a cold first frame.
+TABLE_BATCH = 1 << 16
 
 
 def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
@@ -57,7 +58,10 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     q = np.round((v - lo) / (diag * rel_tol)).astype(np.int64)
     # group equal rows with one lexsort (much faster than np.unique(axis=0))
-    order = np.lexsort((q[:, 2], q[:, 1], q[:, 0]))
+    if q.max(initial=0) < (1 << 31):          # x and y pack into one int64 key: two sort keys
+        order = np.lexsort((q[:, 2], (q[:, 0] << 31) | q[:, 1]))
+    else:
+        order = np.lexsort((q[:, 2], q[:, 1], q[:, 0]))
     qs = q[order]
     new = np.ones(len(v), dtype=bool)
     new[1:] = np.any(qs[1:] != qs[:-1], axis=1)
@@ -189,7 +193,8 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
         return False
     welded = weld(vertices)
     n = int(welded.max()) + 1
-    ids = np.ascontiguousarray(welded[f].T)                  # (3, F)
+    ft = np.ascontiguousarray(f.T)                           # (3, F): 1-D gathers
+    ids = welded[ft]
     if f.size % 2:
         return False
     # one sort: undirected edge key, with the direction in the lowest bit. Closed and
@@ -206,13 +211,10 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     edge, direction = key >> 1, key & 1
     if not (np.all(edge[0::2] == edge[1::2]) and np.all(direction[0::2] == 0) and np.all(direction[1::2] == 1)):
         return False
-    # signed volume (divergence theorem), SoA about the centroid for accuracy
-    v = np.asarray(vertices, dtype=np.float64)
-    used = np.zeros(len(v), dtype=bool)
-    used[f] = True
-    v = np.ascontiguousarray(v.T)
-    v -= v[:, used].mean(axis=1)[:, None]
-    ft = np.ascontiguousarray(f.T)
+    # signed volume (divergence theorem), SoA, about a vertex of the mesh (any point near
+    # it keeps the terms small; the volume does not depend on the origin)
+    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
+    v -= v[:, f[0, 0]][:, None]
     volume = 0.0
     for lo in range(0, len(f), TABLE_BATCH):                         # bounded temporaries
         sl = slice(lo, lo + TABLE_BATCH)
