@@ -630,14 +630,24 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
             # fragment j of span i sits at offset j - first[i]; repeat per-span
             # values once each instead of gathering per fragment (PERFORMANCE.md)
             first = np.cumsum(c) - c
-            pix = np.repeat(s_pix0[a:b] - first, c)
+            # per-span values reach the fragments by np.repeat when spans are long, and by
+            # a gather through each fragment's span when they are short (RunChunk.repeat)
+            if k >= _LONG_RUNS * c.size:
+                def spread(v):
+                    return np.repeat(v, c)
+            else:
+                span = np.repeat(np.arange(c.size), c)
+
+                def spread(v):
+                    return v[span]
+            pix = spread(s_pix0[a:b] - first)
             pix += np.arange(k, dtype=np.intp)
             # the same float64 products as an integer ramp would give (k < 2^53), without
             # converting integers per fragment
-            dep = np.repeat(s_gx[a:b], c)
+            dep = spread(s_gx[a:b])
             dep *= np.arange(k, dtype=np.float64)
-            dep += np.repeat(s_d0[a:b] - s_gx[a:b] * first, c)
-            yield pix, np.repeat(s_face[a:b], c), dep
+            dep += spread(s_d0[a:b] - s_gx[a:b] * first)
+            yield pix, spread(s_face[a:b]), dep
     yield RasterStats(faces_in=len(faces), faces_degenerate=n_deg, faces_culled=n_cull,
                       spans=n_spans, fragments=n_frags)
 
