@@ -56,13 +56,17 @@ class RasterStats:
 @dataclass(frozen=True)
 class _FaceSetup:
     """Per-face raster set-up: vertex raster coordinates X, Y (V,) float64, the corner
-    vertex indices (3, F) intp, and the doubled signed areas (F,) float64 (filled batch
-    by batch as the rasterizer sets the faces up, so no (3, F) coordinate table is kept)."""
+    vertex indices (3, F) intp, the doubled signed areas (F,) float64, and ``order``
+    (3, F) int8, the corner slots sorted by raster y (top, middle, bottom; set for the
+    faces that reach the span stage, so for every face that can win a pixel). The last
+    two are filled batch by batch as the rasterizer sets the faces up, so no (3, F)
+    coordinate table is kept."""
 
     X: np.ndarray
     Y: np.ndarray
     faces_t: np.ndarray
     area2: np.ndarray
+    order: np.ndarray
 
     def corners(self, face) -> tuple[np.ndarray, np.ndarray]:
         """Corner coordinates x, y, each (3, k) float64, of the faces ``face`` (an index
@@ -457,7 +461,7 @@ def _edge(ax, ay, bx, by, px, py):
 
 def _face_setup(xy, faces_t) -> _FaceSetup:
     return _FaceSetup(np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), faces_t,
-                      np.empty(faces_t.shape[1]))
+                      np.empty(faces_t.shape[1]), np.zeros((3, faces_t.shape[1]), dtype=np.int8))
 
 
 def _area2(x, y):
@@ -467,15 +471,21 @@ def _area2(x, y):
 
 
 def _sort3(y, x):
-    """Sort three (y, x) corner columns by y with a stable 3-element network."""
+    """Sort three (y, x) corner columns by y with a stable 3-element network; also returns
+    the corner slots (0, 1, 2) in sorted order, as int8 (for the passes that need them)."""
     (ya, yb, yc), (xa, xb, xc) = y, x
+    sa = np.zeros(ya.shape, dtype=np.int8)
+    sb, sc = sa + 1, sa + 2
     s = ya > yb
     ya, yb, xa, xb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, xb, xa), np.where(s, xa, xb)
+    sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
     s = yb > yc
     yb, yc, xb, xc = np.where(s, yc, yb), np.where(s, yb, yc), np.where(s, xc, xb), np.where(s, xb, xc)
+    sb, sc = np.where(s, sc, sb), np.where(s, sb, sc)
     s = ya > yb
     ya, yb, xa, xb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, xb, xa), np.where(s, xa, xb)
-    return (ya, yb, yc), (xa, xb, xc)
+    sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
+    return (ya, yb, yc), (xa, xb, xc), (sa, sb, sc)
 
 
 def _edge_table(T, M, B):
@@ -552,7 +562,9 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         x, y, d = x[:, fid], y[:, fid], d[:, fid]
         j0, j1 = j0[fid].astype(np.intp), j1[fid].astype(np.intp)
         # sort corners by y: T (top), M (middle), B (bottom)
-        (yT, yM, yB), (xT, xM, xB) = _sort3(y, x)
+        (yT, yM, yB), (xT, xM, xB), slots = _sort3(y, x)
+        for k in range(3):
+            setup.order[k, start + fid] = slots[k]
         # is M right of the long edge T->B? then the long edge bounds spans on the left
         long_left = _edge(xT, yT, xB, yB, xM, yM) > 0
         # depth plane, relative to vertex 0

@@ -368,20 +368,6 @@ def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     return c0, c1
 
 
-def _sort3_slots(y):
-    """Corner slots (0, 1, 2) of three y columns, sorted by y with a stable network."""
-    ya, yb, yc = y
-    sa = np.zeros(ya.shape, dtype=np.intp)
-    sb, sc = sa + 1, sa + 2
-    s = ya > yb
-    ya, yb, sa, sb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, sb, sa), np.where(s, sa, sb)
-    s = yb > yc
-    yb, yc, sb, sc = np.where(s, yc, yb), np.where(s, yb, yc), np.where(s, sc, sb), np.where(s, sb, sc)
-    s = ya > yb
-    sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
-    return sa, sb, sc
-
-
 #: Span parameters this far outside [0, 1] (rounding at a span's ends) are left
 #: unclipped: the slerp's value moves by about that much times the span angle.
 _SPAN_TOLERANCE = 1e-13
@@ -391,15 +377,15 @@ def _slerp_chunk(gbuf, ctx, c):
     """Slerp intensities (m,) of one run chunk by the scalar run-length form, and the
     indices (into the chunk's runs) of runs that need the explicit vector path."""
     mesh = ctx.mesh
-    k = c.b - c.a
     rf, length = c.face, c.length
     ry = c.row + 0.5
-    # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2
-    vid = c.vid
+    # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2: the
+    # rasterizer's own sort, kept per face
     X, Y = gbuf.xy[:, 0], gbuf.xy[:, 1]                                   # 1-D gathers beat (n, 2) rows
-    oT, oM, oB = _sort3_slots([Y[vid[0]], Y[vid[1]], Y[vid[2]]])
-    flat_vid, col_idx = vid.ravel(), np.arange(k)
-    vT, vM, vB = flat_vid[oT * k + col_idx], flat_vid[oM * k + col_idx], flat_vid[oB * k + col_idx]
+    order, n_faces = gbuf.setup.order, len(mesh.faces)
+    oT, oM, oB = (order[j][rf].astype(np.intp) for j in range(3))
+    flat_ft = gbuf.faces_t.ravel()
+    vT, vM, vB = flat_ft[oT * n_faces + rf], flat_ft[oM * n_faces + rf], flat_ft[oB * n_faces + rf]
     upper = ry < Y[vM]
     oA, oC = np.where(upper, oT, oM), np.where(upper, oM, oB)
     vA, vC = np.where(upper, vT, vM), np.where(upper, vM, vB)
@@ -415,7 +401,6 @@ def _slerp_chunk(gbuf, ctx, c):
         q_short = (1 - v) * q[vA] + v * q[vC]
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
     # per-mesh pair tables (3, F) are indexed by the corner opposite the pair, 3 - i - j
-    n_faces = len(mesh.faces)
     i_long, i_short = (3 - oT - oB) * n_faces + rf, (3 - oA - oC) * n_faces + rf
     ang, (cos_e, isin_e) = mesh.edge_angles.ravel(), (t.ravel() for t in mesh.edge_trig)
     th_long, th_short = ang[i_long], ang[i_short]
