@@ -60,7 +60,8 @@ class Mesh:
     @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounding box (lo, hi), each (3,) float64."""
-        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+        vt = np.ascontiguousarray(self.vertices.T)      # row reductions beat strided column ones
+        return vt.min(axis=1), vt.max(axis=1)
 
     @cached_property
     def face_normals(self) -> np.ndarray:

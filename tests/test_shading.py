@@ -185,7 +185,7 @@ def test_sphere_psnr_matches_independent_renderer(facets):
 @pytest.mark.parametrize("shape,facets", CASES + [("sine", 2), ("cylinder", 5), ("sphere", 96), ("sine2", 40)])
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 def test_fast_intensities_equal_the_explicit_vector_normals(shape, facets, projection):
-    """Phong (Duff's identity with per-face dot products) and slerp (scalar run-length
+    """Phong (Duff's identity with a per-run quadratic for |lerp|^2) and slerp (scalar run-length
     form) compute intensities without normals; the explicit per-pixel normals, computed
     independently by lerp/slerp of vectors, must light to the same values."""
     r = render(RenderRequest(shape=shape, facets=facets, size=(40, 56), modes=("flat", "gouraud", "phong", "slerp"),
