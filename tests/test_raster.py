@@ -201,3 +201,23 @@ def test_run_interpolation_reproduces_the_pixel_centres(projection):
     np.testing.assert_allclose(g.interpolate(z), want, rtol=1e-12)
     # and it agrees with the per-pixel perspective-correct weights
     np.testing.assert_allclose(g.interpolate(z), np.einsum("kn,kn->n", g.weights, z[g.corners]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("long_runs", [1, 1 << 30])    # always np.repeat; always a gather
+def test_repeat_and_gather_expansions_agree(long_runs, monkeypatch):
+    """Per-span and per-run values reach fragments and pixels by np.repeat or by a gather,
+    chosen by run length; both must give the same face ids (checked against the slow
+    reference) and the same G-buffer interpolation."""
+    import meshshade.raster as raster
+
+    rng = np.random.default_rng(21)
+    w, h = 41, 33
+    xy, depth, faces = random_dyadic_mesh(rng, w, h, n_triangles=120)
+    z = rng.uniform(1.0, 3.0, len(xy))
+    default = _raster(xy, depth, faces, w, h)
+    want = default.interpolate(z)
+    monkeypatch.setattr(raster, "_LONG_RUNS", long_runs)
+    g = _raster(xy, depth, faces, w, h)
+    np.testing.assert_array_equal(g.face_id, slow_rasterize(xy, depth, faces, w, h))
+    np.testing.assert_array_equal(g.interpolate(z), want)
+    assert all((c.index is None) == (long_runs == 1) for c in g.runs.chunks)

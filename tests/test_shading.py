@@ -217,6 +217,18 @@ def test_run_chunks_give_the_same_images(monkeypatch, projection):
         np.testing.assert_allclose(chunked.modes[m].values, whole.modes[m].values, atol=1e-15, rtol=0)
 
 
+def test_repeat_and_gather_expansions_give_identical_images(monkeypatch):
+    import meshshade.raster as raster
+
+    req = RenderRequest(shape="sphere", facets=24, size=(64, 48), modes="all", scores=False)
+    monkeypatch.setattr(raster, "_LONG_RUNS", 1)           # per-run values by np.repeat
+    by_repeat = render(req)
+    monkeypatch.setattr(raster, "_LONG_RUNS", 1 << 30)     # by a gather per pixel
+    by_gather = render(req)
+    for m in by_repeat.modes:
+        np.testing.assert_array_equal(by_gather.modes[m].values, by_repeat.modes[m].values)
+
+
 def test_scanline_slerp_depends_on_screen_orientation_and_phong_does_not():
     """Rolling the camera by 90 degrees maps the pixel grid onto itself, so every surface
     point is sampled again at the same barycentric weights. Phong's normal depends only on
