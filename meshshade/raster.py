@@ -68,15 +68,15 @@ class _FaceSetup:
     area2: np.ndarray
     order: np.ndarray
 
-    def corners(self, face) -> tuple[np.ndarray, np.ndarray]:
+    def corners(self, face, vid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Corner coordinates x, y, each (3, k) float64, of the faces ``face`` (an index
-        array or a slice)."""
-        ft = self.faces_t
-        x = np.stack([self.X[ft[k][face]] for k in range(3)])
-        y = np.stack([self.Y[ft[k][face]] for k in range(3)])
-        return x, y
+        array or a slice); ``vid`` (3, k), their vertex ids, when the caller has them."""
+        if vid is None:
+            ft = self.faces_t
+            vid = [ft[k][face] for k in range(3)]
+        return np.stack([self.X[v] for v in vid]), np.stack([self.Y[v] for v in vid])
 
-    def planes(self, face: np.ndarray) -> tuple[np.ndarray, ...]:
+    def planes(self, face: np.ndarray, vid: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
         """Barycentric planes of the faces ``face`` (k,): (a1, b1, a2, b2, x0, y0), each
         (k,) float64, with w_k(p) = a_k (p_x - x0) + b_k (p_y - y0) for corners k = 1, 2,
         relative to corner 0 (NUMERICS.md: float64 set-up relative to one vertex).
@@ -84,7 +84,7 @@ class _FaceSetup:
         Built for the faces asked for only: a fine mesh has more faces than a frame
         has runs. Degenerate faces give non-finite values; they never win a pixel.
         """
-        (x0, x1, x2), (y0, y1, y2) = self.corners(face)
+        (x0, x1, x2), (y0, y1, y2) = self.corners(face, vid)
         ex1, ey1 = x1 - x0, y1 - y0
         ex2, ey2 = x2 - x0, y2 - y0
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -371,7 +371,7 @@ class GBuffer:
         vid = np.stack([ft[0][rface], ft[1][rface], ft[2][rface]])
         # barycentric weights at the first pixel's centre from the per-face planes,
         # the same formula as ``weights_at``, relative to corner 0
-        a1, b1, a2, b2, x0, y0 = self.setup.planes(rface)
+        a1, b1, a2, b2, x0, y0 = self.setup.planes(rface, vid)
         qx = col + (0.5 - x0)
         qy = row + (0.5 - y0)
         return Runs(start=first, length=length, face=rface, row=row, col=col, vid=vid,
