@@ -390,7 +390,11 @@ class GBuffer:
         """
         sel = slice(None) if idx is None else idx
         face, rows, cols = self.face[sel], self.rows[sel], self.cols[sel]
-        a1, b1, a2, b2, x0, y0 = self.setup.planes(face)
+        n_faces = self.faces_t.shape[1]
+        if n_faces <= face.size:        # fewer faces than pixels: set up per face, gather per pixel
+            a1, b1, a2, b2, x0, y0 = (p[face] for p in self.setup.planes(np.arange(n_faces)))
+        else:
+            a1, b1, a2, b2, x0, y0 = self.setup.planes(face)
         qx, qy = cols + (0.5 - x0), rows + (0.5 - y0)
         weights = np.empty((3, face.size))
         np.add(a1 * qx, b1 * qy, out=weights[1])
