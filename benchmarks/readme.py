@@ -20,6 +20,12 @@ README = HERE.parent / "README.md"
 BEGIN, END = "<!-- perf:begin -->", "<!-- perf:end -->"
 
 
+def _value(t: dict) -> str:
+    """A target's value with enough digits that a miss never prints as the limit."""
+    v = t["value"]
+    return f"{v:.3f}" if (round(v, 2) <= t["limit"]) != (v <= t["limit"]) else f"{v:.2f}"
+
+
 def _scene_rows(res: dict) -> list[str]:
     rows = ["| scene | ours, 4 modes (ms) | VTK, 4 renders (ms) | ratio | ours Phong (ms) | VTK Phong (ms) "
             "| ratio | pass ÷ floor: flat / Gouraud / Phong / slerp | floor (ms) | cold ÷ steady |",
@@ -89,14 +95,14 @@ def render(res: dict) -> str:
     out.append("**Targets missed in this run:**" if missed else "**Every plain target is met in this run.**")
     out.append("")
     for t in missed:
-        out.append(f"- {t['target']}: {t['value']:.2f} (target ≤ {t['limit']:g})")
+        out.append(f"- {t['target']}: {_value(t)} (target ≤ {t['limit']:g})")
     if missed:
         out.append("")
     out += ["Every target of the run (value ≤ limit is met):", "",
             "| target | measured | limit | met | stretch |", "|---|---|---|---|---|"]
     for t in res["targets"]:
         stretch = "" if t["stretch"] is None else f"≤ {t['stretch']:g}: {'met' if t['stretch_met'] else 'missed'}"
-        out.append(f"| {t['target']} | {t['value']:.2f} | {t['limit']:g} | {'yes' if t['met'] else '**no**'} "
+        out.append(f"| {t['target']} | {_value(t)} | {t['limit']:g} | {'yes' if t['met'] else '**no**'} "
                    f"| {stretch} |")
     out += ["", "**What accuracy costs** (sphere at 512², standalone time = raster + one pass, surface PSNR), "
             "from the same run — the table the sweep report plots:", ""]
