@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import angle_between, angle_between_soa, normalize, sin_cos, slerp
+from ..kernels import angle_between_soa, normalize, sin_cos, slerp
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
@@ -514,22 +514,36 @@ def spherical_average(normals: np.ndarray, weights: np.ndarray, fallback: np.nda
     """
 
     lerp = np.einsum("kn,knd->nd", weights, normals)
-    q, short = normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
+    q0, short = normalize(lerp, fallback=fallback, min_length=PHONG_MIN_LENGTH)
+    # structure of arrays: components as contiguous (n,) rows, no (n, 3) temporaries
+    q = [np.ascontiguousarray(q0[:, c]) for c in range(3)]
+    corner = [[np.ascontiguousarray(normals[k][:, c]) for c in range(3)] for k in range(3)]
+    fb = np.broadcast_to(fallback, q0.shape)
     for _ in range(iterations):
-        step = np.zeros_like(q)
+        step = [np.zeros_like(q[0]) for _ in range(3)]
         for k in range(3):
-            nk = normals[k]
-            perp = nk - np.einsum("ij,ij->i", nk, q)[:, None] * q         # tangent part at q
-            theta = angle_between(q, nk)
-            unit, bad = normalize(perp)
-            step += (weights[k] * np.where(bad, 0.0, theta))[:, None] * unit
-        length = np.linalg.norm(step, axis=1)
-        unit, bad = normalize(step)
-        q = np.cos(length)[:, None] * q + np.where(bad[:, None], 0.0, np.sin(length)[:, None] * unit)
-        q, _ = normalize(q, fallback=fallback)
+            nk = corner[k]
+            d = nk[0] * q[0] + nk[1] * q[1] + nk[2] * q[2]
+            perp = [nk[c] - d * q[c] for c in range(3)]                 # tangent part at q
+            length = np.sqrt(perp[0] * perp[0] + perp[1] * perp[1] + perp[2] * perp[2])
+            # log_q(n_k) = theta perp / |perp|, theta by Kahan's atan2 (accurate near 0 and
+            # pi); where perp vanishes, n_k = q and the log is 0
+            scale = np.divide(weights[k] * angle_between_soa(q, nk), length,
+                              out=np.zeros_like(length), where=length > 0)
+            for c in range(3):
+                step[c] += scale * perp[c]
+        length = np.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
+        # exp_q(step) = cos|step| q + sin|step| step / |step|
+        sin, cos = sin_cos(length)
+        g = np.divide(sin, length, out=np.zeros_like(length), where=length > 0)
+        q = [cos * q[c] + g * step[c] for c in range(3)]
+        norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+        ok = np.isfinite(norm) & (norm > 0)
+        q = [np.where(ok, np.divide(q[c], norm, out=np.zeros_like(norm), where=ok), fb[:, c])
+             for c in range(3)]
         if float(length.max(initial=0.0)) < 1e-15:
             break
-    return q, short
+    return np.stack(q, axis=1), short
 
 
 def spherical_normals(gbuf, ctx):
