@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import hashlib
 import json
 import os
 import platform
@@ -182,8 +183,6 @@ def big_mesh() -> dict:
     """Peak RSS of one 4-mode frame of a 5M-triangle sphere at 2048^2 in a fresh process
     (a memory figure, so one process; its frame time is a single cold sample)."""
     from assets_gen import Sphere
-
-    import hashlib
 
     # cached across runs (the build takes seconds), keyed by the tessellation code
     tag = hashlib.sha256((ROOT / "assets_gen" / "surfaces.py").read_bytes()).hexdigest()[:12]

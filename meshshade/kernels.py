@@ -88,14 +88,28 @@ def sin_cos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return sin, cos
 
 
+def dot_soa(p, r) -> np.ndarray:
+    """Dot products (k,) of vectors given as three (k,) component arrays each (structure
+    of arrays: no (k, 3) temporaries, no row gathers)."""
+    return p[0] * r[0] + p[1] * r[1] + p[2] * r[2]
+
+
+def cross_soa(p, r) -> list[np.ndarray]:
+    """Cross products p x r, as three (k,) component arrays (see ``dot_soa``)."""
+    return [p[1] * r[2] - p[2] * r[1], p[2] * r[0] - p[0] * r[2], p[0] * r[1] - p[1] * r[0]]
+
+
+def corners_soa(vt: np.ndarray, faces_t: np.ndarray, sel=slice(None)) -> list[list[np.ndarray]]:
+    """``out[k][axis]``, (k,) float64: component ``axis`` of corner k of the faces ``sel``,
+    gathered from per-vertex components ``vt`` (3, V) by ``faces_t`` (3, F)."""
+    return [[vt[axis][faces_t[k, sel]] for axis in range(3)] for k in range(3)]
+
+
 def angle_between_soa(p, r) -> np.ndarray:
-    """``angle_between`` for vectors given as three (k,) component arrays each
-    (structure of arrays: no (k, 3) temporaries, no row gathers)."""
+    """``angle_between`` for vectors given as three (k,) component arrays each."""
     d = [pc - rc for pc, rc in zip(p, r)]
     s = [pc + rc for pc, rc in zip(p, r)]
-    dn = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    sn = np.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
-    return 2.0 * np.arctan2(dn, sn)
+    return 2.0 * np.arctan2(np.sqrt(dot_soa(d, d)), np.sqrt(dot_soa(s, s)))
 
 
 def lerp_length(t: np.ndarray, theta: np.ndarray) -> np.ndarray:

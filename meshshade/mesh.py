@@ -81,14 +81,14 @@ class Mesh:
     def edge_angles(self) -> np.ndarray:
         """(3, F) float64: angle between the corner normals opposite corner k, by
         Kahan's ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and pi; no acos)."""
-        from .kernels import angle_between_soa
+        from .kernels import angle_between_soa, corners_soa
         from .normals import TABLE_BATCH
 
         n, ft = self.vertex_normals_t, self.faces_t
         out = np.empty((3, ft.shape[1]))
         for lo in range(0, ft.shape[1], TABLE_BATCH):                # bounded temporaries
             sl = slice(lo, lo + TABLE_BATCH)
-            c = [[n[axis][ft[k, sl]] for axis in range(3)] for k in range(3)]   # corner k, by component
+            c = corners_soa(n, ft, sl)
             out[0, sl] = angle_between_soa(c[1], c[2])
             out[1, sl] = angle_between_soa(c[0], c[2])
             out[2, sl] = angle_between_soa(c[0], c[1])

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import normalize
+from .kernels import corners_soa, cross_soa, dot_soa, normalize
 
 __all__ = ["WEIGHTINGS", "corner_weights", "estimate_vertex_normals", "face_normals", "weld", "is_closed"]
 
@@ -81,13 +81,12 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     out = np.empty((ft.shape[1], 3))
     for lo in range(0, ft.shape[1], TABLE_BATCH):                    # bounded temporaries
         sl = slice(lo, lo + TABLE_BATCH)
-        p = [[v[axis][ft[k, sl]] for axis in range(3)] for k in range(3)]
+        p = corners_soa(v, ft, sl)
         e1 = [p[1][a] - p[0][a] for a in range(3)]
         e2 = [p[2][a] - p[0][a] for a in range(3)]
-        n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
-        length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-        scale = np.sqrt((e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2])
-                        * (e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2]))
+        n = cross_soa(e1, e2)
+        length = np.sqrt(dot_soa(n, n))
+        scale = np.sqrt(dot_soa(e1, e1) * dot_soa(e2, e2))
         good = length > 1e-14 * scale
         inv = np.divide(1.0, length, out=np.zeros_like(length), where=good)
         for a in range(3):
@@ -218,10 +217,8 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     volume = 0.0
     for lo in range(0, len(f), TABLE_BATCH):                         # bounded temporaries
         sl = slice(lo, lo + TABLE_BATCH)
-        p = [[v[axis][ft[k, sl]] for axis in range(3)] for k in range(3)]
-        cross = [p[1][1] * p[2][2] - p[1][2] * p[2][1], p[1][2] * p[2][0] - p[1][0] * p[2][2],
-                 p[1][0] * p[2][1] - p[1][1] * p[2][0]]
-        volume += float((p[0][0] * cross[0] + p[0][1] * cross[1] + p[0][2] * cross[2]).sum()) / 6
+        p = corners_soa(v, ft, sl)
+        volume += float(dot_soa(p[0], cross_soa(p[1], p[2])).sum()) / 6
     return bool(volume > 0)
 
 

@@ -138,7 +138,7 @@ def take_profile(shape: str, facets: int, modes=("flat", "gouraud", "gouraud-sig
 
 def _candidates(i: np.ndarray, light=LIGHT_2D):
     """The two unit normals at angle acos(I) from L: L rotated by +theta and -theta."""
-    th = np.arccos(np.clip(i, -1.0, 1.0))
+    th = np.arccos(np.clip(i, -1.0, 1.0))        # acos of an intensity (not of two normals): fine
     c, s = np.cos(th), np.sin(th)
     lx, lz = light
     plus = np.stack([c * lx - s * lz, s * lx + c * lz], axis=-1)

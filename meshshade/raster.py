@@ -27,7 +27,6 @@ import numpy as np
 __all__ = ["GBuffer", "Runs", "RunChunk", "rasterize", "fragments", "RasterStats"]
 
 _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
-_LOW32 = np.uint64(0xFFFFFFFF)
 
 #: Triangles set up at once, and fragments generated at once: these bound the
 #: rasterizer's temporary memory whatever the mesh size (PERFORMANCE.md:
@@ -93,20 +92,55 @@ class _FaceSetup:
 
 
 @dataclass(frozen=True, eq=False)
-class RunChunk:
+class _RunFields:
+    """Per-run fields shared by ``Runs`` (all R runs) and ``RunChunk`` (a slice of them).
+
+    Attributes
+    ----------
+    length : (k,) intp
+    face : (k,) intp
+        Face drawing the run.
+    row, col : (k,) intp
+        Row and first column.
+    vid : (3, k) intp
+        Vertex indices of the run's face.
+    w1, w2 : (k,) float64
+        Screen-space barycentric weights of corners 1 and 2 at the first pixel's
+        centre (corner 0 has 1 - w1 - w2).
+    dw1, dw2 : (k,) float64
+        Their change per pixel to the right.
+    """
+
+    length: np.ndarray
+    face: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    vid: np.ndarray
+    w1: np.ndarray
+    w2: np.ndarray
+    dw1: np.ndarray
+    dw2: np.ndarray
+
+    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Start value and step (v0, dv), each (k,), of the screen-space interpolation
+        sum_k w_k c_k of per-run corner values c0, c1, c2 (k,)."""
+        e1, e2 = c1 - c0, c2 - c0
+        return c0 + e1 * self.w1 + e2 * self.w2, e1 * self.dw1 + e2 * self.dw2
+
+
+@dataclass(frozen=True, eq=False)
+class RunChunk(_RunFields):
     """Runs a..b of the G-buffer and their covered pixels lo..hi.
 
     The shading passes work one chunk at a time, so their per-run and per-pixel
     temporaries stay small (cache-resident, and reused by the allocator instead of
-    faulting in fresh pages) whatever the image size. Per-run fields are views of
-    ``Runs``'s, shapes (k,) with k = b - a; per-pixel fields have m = hi - lo entries.
+    faulting in fresh pages) whatever the image size. The per-run fields (see
+    ``_RunFields``) are views of ``Runs``'s, k = b - a of them; per-pixel fields have
+    m = hi - lo entries.
 
     Attributes
     ----------
     a, b, lo, hi : int
-    length, face, row, col : (k,) intp
-    vid : (3, k) intp
-    w1, w2, dw1, dw2 : (k,) float64 (see ``Runs``)
     offset : (m,) float64
         Each pixel's column relative to its run's first column.
     index : (m,) intp or None
@@ -118,26 +152,13 @@ class RunChunk:
     b: int
     lo: int
     hi: int
-    length: np.ndarray
-    face: np.ndarray
-    row: np.ndarray
-    col: np.ndarray
-    vid: np.ndarray
-    w1: np.ndarray
-    w2: np.ndarray
-    dw1: np.ndarray
-    dw2: np.ndarray
     offset: np.ndarray
     index: np.ndarray | None
 
     def repeat(self, per_run: np.ndarray) -> np.ndarray:
-        """Per-run values (k,) -> per-pixel values (m,), constant along each run.
-
-        ``np.repeat`` costs per run, a gather through ``index`` per pixel: the first is
-        faster for long runs (coarse meshes), the second for short ones (measured here:
-        about 2x either way at 2048^2 on 360 and 512^2 on 40k triangles).
-        """
-        return np.repeat(per_run, self.length) if self.index is None else per_run[self.index]
+        """Per-run values (k,) -> per-pixel values (m,), constant along each run
+        (``np.repeat`` or a gather, as ``_spread_index`` chose)."""
+        return _spread(per_run, self.length, self.index)
 
     def expand(self, v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
         """Per-pixel values (m,) float64 of a quantity linear along each run:
@@ -147,53 +168,26 @@ class RunChunk:
         out += self.repeat(v0)
         return out
 
-    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Start value and step (v0, dv), each (k,), of the screen-space interpolation
-        sum_k w_k c_k of per-run corner values c0, c1, c2 (k,)."""
-        e1, e2 = c1 - c0, c2 - c0
-        return c0 + e1 * self.w1 + e2 * self.w2, e1 * self.dw1 + e2 * self.dw2
-
 
 @dataclass(frozen=True, eq=False)
-class Runs:
+class Runs(_RunFields):
     """The covered pixels as runs: maximal stretches of consecutive columns of one row
     drawn by one face (a triangle is convex, so a visible span is split only where
     another face occludes part of it).
 
     Everything that is linear in screen space along a row is evaluated once per run
     and expanded as ``v0 + dv * offset`` (PERFORMANCE.md, "run-length gathers"), one
-    ``RunChunk`` at a time.
+    ``RunChunk`` at a time. The per-run fields (see ``_RunFields``) cover all R runs.
 
     Attributes
     ----------
     start : (R,) intp
         Index (into the covered pixels) of each run's first pixel.
-    length : (R,) intp
-    face : (R,) intp
-        Face drawing the run.
-    row, col : (R,) intp
-        Row and first column.
-    vid : (3, R) intp
-        Vertex indices of the run's face.
-    w1, w2 : (R,) float64
-        Screen-space barycentric weights of corners 1 and 2 at the first pixel's
-        centre (corner 0 has 1 - w1 - w2).
-    dw1, dw2 : (R,) float64
-        Their change per pixel to the right.
     n : int
         Number of covered pixels.
     """
 
     start: np.ndarray
-    length: np.ndarray
-    face: np.ndarray
-    row: np.ndarray
-    col: np.ndarray
-    vid: np.ndarray
-    w1: np.ndarray
-    w2: np.ndarray
-    dw1: np.ndarray
-    dw2: np.ndarray
     n: int
 
     @cached_property
@@ -212,7 +206,7 @@ class Runs:
             hi = lo + int(length.sum())
             offset = np.arange(hi - lo, dtype=np.float64)
             offset -= np.repeat((self.start[a:b] - lo).astype(np.float64), length)
-            index = None if hi - lo >= _LONG_RUNS * (b - a) else np.repeat(np.arange(b - a), length)
+            index = _spread_index(length)
             out.append(RunChunk(a=a, b=b, lo=lo, hi=hi, length=length, face=self.face[a:b],
                                 row=self.row[a:b], col=self.col[a:b], vid=self.vid[:, a:b],
                                 w1=self.w1[a:b], w2=self.w2[a:b], dw1=self.dw1[a:b], dw2=self.dw2[a:b],
@@ -310,12 +304,16 @@ class GBuffer:
         return out.reshape(self.shape)
 
     @cached_property
-    def rows(self) -> np.ndarray:
-        return self._divmod(self.pixel)[0]
+    def _rows_cols(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._divmod(self.pixel)
 
-    @cached_property
+    @property
+    def rows(self) -> np.ndarray:
+        return self._rows_cols[0]
+
+    @property
     def cols(self) -> np.ndarray:
-        return self._divmod(self.pixel)[1]
+        return self._rows_cols[1]
 
     def _divmod(self, pixel):
         width = self.size[0]
@@ -463,6 +461,19 @@ def _edge(ax, ay, bx, by, px, py):
     with the edge's upper endpoint first, so shared edges agree bit for bit.
     """
     return (px - ax) * (by - ay) - (py - ay) * (bx - ax)
+
+
+def _spread_index(counts: np.ndarray) -> np.ndarray | None:
+    """How per-span (or per-run) values reach their ``counts.sum()`` pixels: None when the
+    spans are long on average, for ``np.repeat`` (which costs per span), else each
+    pixel's span, for a gather (which costs per pixel); about 2x either way, measured at
+    2048^2 on 360 and at 512^2 on 40k triangles."""
+    return None if counts.sum() >= _LONG_RUNS * counts.size else np.repeat(np.arange(counts.size), counts)
+
+
+def _spread(values: np.ndarray, counts: np.ndarray, index: np.ndarray | None) -> np.ndarray:
+    """Per-span ``values`` (k,) -> per-pixel (counts.sum(),), with ``index`` from ``_spread_index``."""
+    return np.repeat(values, counts) if index is None else values[index]
 
 
 def _face_setup(xy, faces_t) -> _FaceSetup:
@@ -648,16 +659,10 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
             # fragment j of span i sits at offset j - first[i]; repeat per-span
             # values once each instead of gathering per fragment (PERFORMANCE.md)
             first = np.cumsum(c) - c
-            # per-span values reach the fragments by np.repeat when spans are long, and by
-            # a gather through each fragment's span when they are short (RunChunk.repeat)
-            if k >= _LONG_RUNS * c.size:
-                def spread(v):
-                    return np.repeat(v, c)
-            else:
-                span = np.repeat(np.arange(c.size), c)
+            span = _spread_index(c)
 
-                def spread(v):
-                    return v[span]
+            def spread(v):
+                return _spread(v, c, span)
             pix = spread(s_pix0[a:b] - first)
             pix += np.arange(k, dtype=np.intp)
             # the same float64 products as an integer ramp would give (k < 2^53), without
@@ -692,7 +697,7 @@ def rasterize(xy: np.ndarray, depth01: np.ndarray, inv_w: np.ndarray, view_depth
         Cull back faces (only for closed, consistently wound meshes with the
         camera outside; everything else is drawn two-sided).
     perspective : bool
-        Make the weights perspective-correct.
+        The camera is perspective: the G-buffer then interpolates perspective-correctly.
     faces_t : (3, F) intp, optional
         ``faces`` transposed and contiguous, when the caller has it cached (``Mesh.faces_t``).
 

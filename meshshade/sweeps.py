@@ -335,7 +335,7 @@ def _store(con: sqlite3.Connection, out: dict) -> None:
                          r["shade_ms"], r["standalone_ms"], json.dumps(r["region_rms"], default=str)))
 
 
-def _worker_init(n_workers: int) -> None:
+def _worker_init() -> None:
     os.environ["MESHSHADE_SWEEP_DONE"] = "0"
 
 
@@ -398,15 +398,14 @@ def sweep(spec: SweepSpec, out_dir, jobs: int | None = None, progress: bool = Tr
                    file=__import__("sys").stderr, dynamic_ncols=True)
     try:
         if n_workers == 1:
-            _worker_init(1)
+            _worker_init()
             for job in todo:
                 _store(con, _worker_run(job, 1))
                 if bar:
                     bar.update(1)
         elif todo:
             ctx = mp.get_context("fork")
-            with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(n_workers,)) as pool:
+            with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_worker_init) as pool:
                 futures = [pool.submit(_worker_run, job, n_workers) for job in todo]
                 for fut in as_completed(futures):
                     _store(con, fut.result())

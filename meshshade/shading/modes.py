@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import angle_between_soa, normalize, sin_cos, slerp
+from ..kernels import angle_between_soa, dot_soa, normalize, sin_cos, slerp
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
@@ -78,6 +78,19 @@ def _finish_fast(name, gbuf, ctx, values, hard, vector_path, fallback_key):
         spent = time.perf_counter() - t0
     res = _finish(name, gbuf, values, normal, **{fallback_key: fallbacks})
     return ModeResult(res.name, res.image, res.values, res.normal, res.diagnostics, normal_time_s=spent)
+
+
+def _by_chunks(gbuf, ctx, kernel):
+    """Run a scalar fast pass chunk by chunk: ``kernel(gbuf, ctx, chunk)`` returns the
+    chunk's values (m,) and the covered-pixel indices of its hard pixels. Returns all
+    values (n,) and all hard indices."""
+    runs = gbuf.runs
+    values = np.empty(runs.n)
+    hard = [np.zeros(0, dtype=np.intp)]
+    for c in runs.chunks:
+        values[c.lo:c.hi], h = kernel(gbuf, ctx, c)
+        hard.append(h)
+    return values, np.concatenate(hard)
 
 
 def _pixel_sign(gbuf) -> np.ndarray | float:
@@ -218,8 +231,8 @@ def _phong_vector(gbuf, ctx, idx=None):
 
 
 def _phong_chunk(gbuf, ctx, c):
-    """Phong intensities (m,) of one run chunk by Duff's identity, and the chunk-relative
-    indices of pixels whose lerped normal is too short for the quadratic form."""
+    """Phong intensities (m,) of one run chunk by Duff's identity, and the indices (into the
+    covered pixels) of pixels whose lerped normal is too short for the quadratic form."""
     vid, vnt, light = c.vid, ctx.mesh.vertex_normals_t, ctx.light
     q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
     n0, dn = [], []
@@ -230,11 +243,8 @@ def _phong_chunk(gbuf, ctx, c):
         v0, dv = c.lerp(*corners)
         n0.append(v0)
         dn.append(dv)
-    a = n0[0] * n0[0] + n0[1] * n0[1] + n0[2] * n0[2]
-    b2 = 2.0 * (n0[0] * dn[0] + n0[1] * dn[1] + n0[2] * dn[2])
-    cc = dn[0] * dn[0] + dn[1] * dn[1] + dn[2] * dn[2]
-    d0 = light[0] * n0[0] + light[1] * n0[1] + light[2] * n0[2]
-    dd = light[0] * dn[0] + light[1] * dn[1] + light[2] * dn[2]
+    a, b2, cc = dot_soa(n0, n0), 2.0 * dot_soa(n0, dn), dot_soa(dn, dn)
+    d0, dd = dot_soa(light, n0), dot_soa(light, dn)
     if not gbuf.all_front:
         sign = gbuf.face_sign[c.face]
         d0 *= sign
@@ -249,7 +259,7 @@ def _phong_chunk(gbuf, ctx, c):
     threshold = _PHONG_GRAM_MIN_S2
     if gbuf.perspective:                              # compare the true s^2 = |M|^2 / Q^2
         threshold = _PHONG_GRAM_MIN_S2 * gbuf.perspective_q[c.lo:c.hi] ** 2
-    hard = np.flatnonzero(s2 < threshold)
+    hard = np.flatnonzero(s2 < threshold) + c.lo
     np.maximum(s2, threshold, out=s2)
     values /= np.sqrt(s2, out=s2)
     return values, hard
@@ -268,13 +278,7 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     vertex normals), the face normal is used; the count is in
     ``diagnostics["short_normal_fallback"]``.
     """
-    runs = gbuf.runs
-    values = np.empty(runs.n)
-    hard = [np.zeros(0, dtype=np.intp)]
-    for c in runs.chunks:
-        values[c.lo:c.hi], h = _phong_chunk(gbuf, ctx, c)
-        hard.append(h + c.lo)
-    hard = np.concatenate(hard)
+    values, hard = _by_chunks(gbuf, ctx, _phong_chunk)
     return _finish_fast("phong", gbuf, ctx, values, hard, _phong_vector, "short_normal_fallback")
 
 
@@ -375,7 +379,7 @@ _SPAN_TOLERANCE = 1e-13
 
 def _slerp_chunk(gbuf, ctx, c):
     """Slerp intensities (m,) of one run chunk by the scalar run-length form, and the
-    indices (into the chunk's runs) of runs that need the explicit vector path."""
+    indices (into the covered pixels) of pixels that need the explicit vector path."""
     mesh = ctx.mesh
     rf, length = c.face, c.length
     ry = c.row + 0.5
@@ -417,8 +421,8 @@ def _slerp_chunk(gbuf, ctx, c):
     # on the edge normals themselves (per run): acos of their dot product would lose every
     # digit below ~1e-8 rad and the antiparallel test below would be blurred to ~1e-8
     vnt = mesh.vertex_normals_t
-    n_long = [a0 * c[vT] + a1 * c[vB] for c in vnt]
-    n_short = [b0 * c[vA] + b1 * c[vC] for c in vnt]
+    n_long = [a0 * comp[vT] + a1 * comp[vB] for comp in vnt]
+    n_short = [b0 * comp[vA] + b1 * comp[vC] for comp in vnt]
     th_s = angle_between_soa(n_long, n_short)
     sin_s, cos_s = sin_cos(th_s)
     inv_sin_s = np.divide(1.0, sin_s, out=np.zeros_like(sin_s), where=sin_s > 0)
@@ -459,7 +463,7 @@ def _slerp_chunk(gbuf, ctx, c):
     values += rep(2.0 * l_long)
     values *= r
     values -= rep(l_long)
-    return values, np.flatnonzero(hard_run)
+    return values, gbuf.runs.pixels_of(np.flatnonzero(hard_run) + c.a)
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
@@ -479,15 +483,8 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     ``diagnostics["antiparallel_fallback"]`` (pixels where any of the three
     slerps used it).
     """
-    runs = gbuf.runs
-    values = np.empty(runs.n)
-    hard = [np.zeros(0, dtype=np.intp)]
-    for c in runs.chunks:
-        values[c.lo:c.hi], hard_runs = _slerp_chunk(gbuf, ctx, c)
-        hard.append(runs.pixels_of(hard_runs + c.a))
-    np.maximum(values, 0.0, out=values)
-    return _finish_fast("slerp", gbuf, ctx, values, np.concatenate(hard), slerp_normals,
-                        "antiparallel_fallback")
+    values, hard = _by_chunks(gbuf, ctx, _slerp_chunk)
+    return _finish_fast("slerp", gbuf, ctx, values, hard, slerp_normals, "antiparallel_fallback")
 
 
 # ------------------------------------------------------------------ spherical average
@@ -523,21 +520,21 @@ def spherical_average(normals: np.ndarray, weights: np.ndarray, fallback: np.nda
         step = [np.zeros_like(q[0]) for _ in range(3)]
         for k in range(3):
             nk = corner[k]
-            d = nk[0] * q[0] + nk[1] * q[1] + nk[2] * q[2]
+            d = dot_soa(nk, q)
             perp = [nk[c] - d * q[c] for c in range(3)]                 # tangent part at q
-            length = np.sqrt(perp[0] * perp[0] + perp[1] * perp[1] + perp[2] * perp[2])
+            length = np.sqrt(dot_soa(perp, perp))
             # log_q(n_k) = theta perp / |perp|, theta by Kahan's atan2 (accurate near 0 and
             # pi); where perp vanishes, n_k = q and the log is 0
             scale = np.divide(weights[k] * angle_between_soa(q, nk), length,
                               out=np.zeros_like(length), where=length > 0)
             for c in range(3):
                 step[c] += scale * perp[c]
-        length = np.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
+        length = np.sqrt(dot_soa(step, step))
         # exp_q(step) = cos|step| q + sin|step| step / |step|
         sin, cos = sin_cos(length)
         g = np.divide(sin, length, out=np.zeros_like(length), where=length > 0)
         q = [cos * q[c] + g * step[c] for c in range(3)]
-        norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+        norm = np.sqrt(dot_soa(q, q))
         ok = np.isfinite(norm) & (norm > 0)
         q = [np.where(ok, np.divide(q[c], norm, out=np.zeros_like(norm), where=ok), fb[:, c])
              for c in range(3)]
