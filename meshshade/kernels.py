@@ -72,6 +72,19 @@ def angle_between(p: np.ndarray, r: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(np.linalg.norm(p - r, axis=-1), np.linalg.norm(p + r, axis=-1))
 
 
+def tan_terms(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """t = tan(h), computed in place in ``h``, and r = 1 / (1 + t^2), each (k,) float64.
+
+    With h = x / 2: sin x = 2 t r and cos x = 2 r - 1 (``sin_cos``); the slerp
+    passes use t and r directly.
+    """
+    t = np.tan(h, out=h)
+    r = t * t
+    r += 1.0
+    np.divide(1.0, r, out=r)
+    return t, r
+
+
 def sin_cos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """sin and cos (k,) float64 of angles x in [0, pi] through t = tan(x / 2):
     sin = 2t / (1 + t^2), cos = (1 - t^2) / (1 + t^2).
@@ -79,10 +92,7 @@ def sin_cos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     One SIMD ``tan`` instead of NumPy's float64 ``sin`` and ``cos``, which are
     several times slower here; accurate to a few ulp, also near 0 and pi.
     """
-    t = np.tan(0.5 * x)
-    r = t * t
-    r += 1.0
-    np.divide(1.0, r, out=r)
+    t, r = tan_terms(0.5 * x)
     sin = 2.0 * t * r
     cos = 2.0 * r - 1.0
     return sin, cos

@@ -83,12 +83,27 @@ class _FaceSetup:
         Built for the faces asked for only: a fine mesh has more faces than a frame
         has runs. Degenerate faces give non-finite values; they never win a pixel.
         """
-        (x0, x1, x2), (y0, y1, y2) = self.corners(face, vid)
-        ex1, ey1 = x1 - x0, y1 - y0
-        ex2, ey2 = x2 - x0, y2 - y0
+        if vid is None:
+            vid = [self.faces_t[k][face] for k in range(3)]
+        # gathered one by one: stacking them as ``corners`` does would copy them again
+        X, Y = self.X, self.Y
+        x0, y0 = X.take(vid[0]), Y.take(vid[0])
+        ex1, ey1 = X.take(vid[1]), Y.take(vid[1])
+        ex2, ey2 = X.take(vid[2]), Y.take(vid[2])
+        ex1 -= x0
+        ey1 -= y0
+        ex2 -= x0
+        ey2 -= y0
+        inv = self.area2.take(face)
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / self.area2[face]
-            return ey2 * inv, -ex2 * inv, -ey1 * inv, ex1 * inv, x0, y0
+            np.divide(1.0, inv, out=inv)
+            ey2 *= inv                                   # a1
+            ex2 *= inv
+            np.negative(ex2, out=ex2)                    # b1 = -(ex2 / area2), the same bits as (-ex2) / area2
+            ey1 *= inv
+            np.negative(ey1, out=ey1)                    # a2
+            ex1 *= inv                                   # b2
+        return ey2, ex2, ey1, ex1, x0, y0
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,8 +220,8 @@ class Runs(_RunFields):
             lo = int(self.start[a])
             hi = lo + int(length.sum())
             offset = np.arange(hi - lo, dtype=np.float64)
-            offset -= np.repeat((self.start[a:b] - lo).astype(np.float64), length)
             index = _spread_index(length)
+            offset -= _spread((self.start[a:b] - lo).astype(np.float64), length, index)
             out.append(RunChunk(a=a, b=b, lo=lo, hi=hi, length=length, face=self.face[a:b],
                                 row=self.row[a:b], col=self.col[a:b], vid=self.vid[:, a:b],
                                 w1=self.w1[a:b], w2=self.w2[a:b], dw1=self.dw1[a:b], dw2=self.dw2[a:b],
@@ -366,7 +381,9 @@ class GBuffer:
         rface = face[first]
         row, col = self._divmod(pixel[first])
         ft = self.faces_t
-        vid = np.stack([ft[0][rface], ft[1][rface], ft[2][rface]])
+        vid = np.empty((3, rface.size), dtype=np.intp)
+        for k in range(3):
+            ft[k].take(rface, out=vid[k])
         # barycentric weights at the first pixel's centre from the per-face planes,
         # the same formula as ``weights_at``, relative to corner 0
         a1, b1, a2, b2, x0, y0 = self.setup.planes(rface, vid)

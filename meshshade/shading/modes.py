@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import angle_between_soa, dot_soa, normalize, sin_cos, slerp
+from ..kernels import angle_between_soa, dot_soa, normalize, sin_cos, slerp, tan_terms
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
@@ -235,16 +235,32 @@ def _phong_chunk(gbuf, ctx, c):
     covered pixels) of pixels whose lerped normal is too short for the quadratic form."""
     vid, vnt, light = c.vid, ctx.mesh.vertex_normals_t, ctx.light
     q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
-    n0, dn = [], []
+    w1, w2, dw1, dw2 = c.w1, c.w2, c.dw1, c.dw2
+    # per run: N0 + x dN by axis (``_RunFields.lerp``, in place), and the dot products
+    # |N0|^2, 2 N0 . dN, |dN|^2, L . N0, L . dN summed axis by axis
+    a, b2, cc, d0, dd = (np.zeros(c.face.size) for _ in range(5))
     for axis in range(3):
-        corners = [vnt[axis][vid[k]] for k in range(3)]
+        c0, e1, e2 = (vnt[axis][vid[k]] for k in range(3))
         if q is not None:
-            corners = [ck * qk for ck, qk in zip(corners, q)]
-        v0, dv = c.lerp(*corners)
-        n0.append(v0)
-        dn.append(dv)
-    a, b2, cc = dot_soa(n0, n0), 2.0 * dot_soa(n0, dn), dot_soa(dn, dn)
-    d0, dd = dot_soa(light, n0), dot_soa(light, dn)
+            c0, e1, e2 = c0 * q[0], e1 * q[1], e2 * q[2]
+        e1 -= c0
+        e2 -= c0
+        n0 = e1 * w1
+        n0 += c0
+        n0 += e2 * w2
+        dn = e1
+        dn *= dw1
+        e2 *= dw2
+        dn += e2
+        la = light[axis]
+        d0 += la * n0
+        dd += la * dn
+        b2 += n0 * dn
+        n0 *= n0
+        a += n0
+        dn *= dn
+        cc += dn
+    b2 *= 2.0
     if not gbuf.all_front:
         sign = gbuf.face_sign[c.face]
         d0 *= sign
@@ -361,15 +377,46 @@ def slerp_normals(gbuf, ctx, idx=None):
 
 def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     """c0, c1 with slerp = c0 P + c1 R: c1 = sin(t theta)/sin theta and
-    c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1.
+    c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1, with sin and
+    cos through tan(t theta / 2) as in ``kernels.sin_cos`` (the same operations, so
+    the same bits), in place on fresh temporaries.
 
     ``inv_sin_theta`` is 0 where theta = 0, which gives c0 = 1, c1 = 0: exact,
     since then P = R.
     """
-    sin_t, cos_t = sin_cos(t * theta)
-    c1 = sin_t * inv_sin_theta
-    c0 = cos_t - cos_theta * c1
+    h = t * theta
+    h *= 0.5
+    tau, r = tan_terms(h)
+    c1 = tau
+    c1 *= r
+    c1 *= 2.0                                # sin(t theta)
+    c1 *= inv_sin_theta
+    c0 = r
+    c0 *= 2.0
+    c0 -= 1.0                                # cos(t theta)
+    c0 -= cos_theta * c1
     return c0, c1
+
+
+def _inverse_or_zero(x):
+    """1 / x, and 0 where x = 0, without ``np.divide(..., where=)`` or ``np.where``,
+    which cost several adds each on unpredictable masks here: x + (x == 0) is x
+    itself wherever x != 0, so the result is bit for bit 1 / x there."""
+    nz = x != 0
+    out = np.logical_not(nz).astype(np.float64)
+    out += x
+    np.divide(1.0, out, out=out)
+    out *= nz
+    return out
+
+
+def _select(mask, if_true, if_false):
+    """``np.where(mask, if_true, if_false)`` for integer arrays, by arithmetic (exact
+    for integers; np.where costs about eight adds on unpredictable masks here)."""
+    out = if_true - if_false
+    out *= mask
+    out += if_false
+    return out
 
 
 #: Span parameters this far outside [0, 1] (rounding at a span's ends) are left
@@ -380,64 +427,97 @@ _SPAN_TOLERANCE = 1e-13
 def _slerp_chunk(gbuf, ctx, c):
     """Slerp intensities (m,) of one run chunk by the scalar run-length form, and the
     indices (into the covered pixels) of pixels that need the explicit vector path."""
-    mesh = ctx.mesh
+    mesh, setup = ctx.mesh, gbuf.setup
     rf, length = c.face, c.length
     ry = c.row + 0.5
     # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2: the
-    # rasterizer's own sort, kept per face
-    X, Y = gbuf.xy[:, 0], gbuf.xy[:, 1]                                   # 1-D gathers beat (n, 2) rows
-    order, n_faces = gbuf.setup.order, len(mesh.faces)
-    oT, oM, oB = (order[j][rf].astype(np.intp) for j in range(3))
+    # rasterizer's own sort, kept per face. i* index the per-face (3, F) tables flat.
+    X, Y, n_faces = setup.X, setup.Y, len(mesh.faces)                     # contiguous 1-D gathers
+    iT, iM, iB = (setup.order[j][rf].astype(np.intp) for j in range(3))
+    for i in (iT, iM, iB):
+        i *= n_faces
+        i += rf
     flat_ft = gbuf.faces_t.ravel()
-    vT, vM, vB = flat_ft[oT * n_faces + rf], flat_ft[oM * n_faces + rf], flat_ft[oB * n_faces + rf]
-    upper = ry < Y[vM]
-    oA, oC = np.where(upper, oT, oM), np.where(upper, oM, oB)
-    vA, vC = np.where(upper, vT, vM), np.where(upper, vM, vB)
+    vT, vM, vB = flat_ft[iT], flat_ft[iM], flat_ft[iB]
+    yM = Y[vM]
+    upper = ry < yM
+    # the short edge is T->M above the middle corner, M->B below it
+    vA, vC = _select(upper, vT, vM), _select(upper, vM, vB)
     xT, yT, xB, yB = X[vT], Y[vT], X[vB], Y[vB]
     xA, yA, xC, yC = X[vA], Y[vA], X[vC], Y[vC]
-    u = _ratio(ry - yT, yB - yT)
-    v = _ratio(ry - yA, yC - yA)
-    x_long = xT + u * (xB - xT)
-    x_short = xA + v * (xC - xA)
+    # edge positions at the row. Both denominators are > 0: a face covers the row centres
+    # ry with yT <= ry < yB, and the short edge taken is the one whose y range holds ry;
+    # so u, v lie in [0, 1] (rounding is monotonic) with no clip or zero guard
+    u = ry - yT
+    u /= yB - yT
+    v = ry - yA
+    v /= yC - yA
+    x_long = xB - xT
+    x_long *= u
+    x_long += xT
+    x_short = xC - xA
+    x_short *= v
+    x_short += xA
     if gbuf.perspective:
         q = gbuf.inv_w
         q_long = (1 - u) * q[vT] + u * q[vB]
         q_short = (1 - v) * q[vA] + v * q[vC]
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
-    # per-mesh pair tables (3, F) are indexed by the corner opposite the pair, 3 - i - j
-    i_long, i_short = (3 - oT - oB) * n_faces + rf, (3 - oA - oC) * n_faces + rf
+    # per-mesh pair tables (3, F) are indexed by the corner opposite the pair: M for the
+    # long edge, B for T->M and T for M->B
+    i_long, i_short = iM, _select(upper, iB, iT)
     ang, (cos_e, isin_e) = mesh.edge_angles.ravel(), (t.ravel() for t in mesh.edge_trig)
     th_long, th_short = ang[i_long], ang[i_short]
     a0, a1 = _slerp_coefficients(u, th_long, isin_e[i_long], cos_e[i_long])
     b0, b1 = _slerp_coefficients(v, th_short, isin_e[i_short], cos_e[i_short])
     vl = ctx.vertex_light
-    l_long = a0 * vl[vT] + a1 * vl[vB]
-    l_short = b0 * vl[vA] + b1 * vl[vC]
+    l_long = a0 * vl[vT]
+    l_long += a1 * vl[vB]
+    l_short = b0 * vl[vA]
+    l_short += b1 * vl[vC]
     if not gbuf.all_front:
         sign = gbuf.face_sign[rf]
         l_long *= sign
         l_short *= sign
-    # the span angle between the two edge normals, by Kahan's 2 atan2(|P - R|, |P + R|)
+    # the span angle between the two edge normals P, R, by Kahan's 2 atan2(|P - R|, |P + R|)
     # on the edge normals themselves (per run): acos of their dot product would lose every
-    # digit below ~1e-8 rad and the antiparallel test below would be blurred to ~1e-8
-    vnt = mesh.vertex_normals_t
-    n_long = [a0 * comp[vT] + a1 * comp[vB] for comp in vnt]
-    n_short = [b0 * comp[vA] + b1 * comp[vC] for comp in vnt]
-    th_s = angle_between_soa(n_long, n_short)
-    sin_s, cos_s = sin_cos(th_s)
-    inv_sin_s = np.divide(1.0, sin_s, out=np.zeros_like(sin_s), where=sin_s > 0)
-    width = x_short - x_long
-    inv_width = np.divide(1.0, width, out=np.zeros_like(width), where=width != 0)
-    hard_run = (th_long > _SLERP_FAST_MAX_ANGLE) | (th_short > _SLERP_FAST_MAX_ANGLE) | \
-        (th_s > _SLERP_FAST_MAX_ANGLE)
+    # digit below ~1e-8 rad and the antiparallel test below would be blurred to ~1e-8.
+    # |P - R|^2 and |P + R|^2 are summed component by component, no vectors kept.
+    dd, ss = np.zeros(rf.size), np.zeros(rf.size)
+    for comp in mesh.vertex_normals_t:
+        p = a0 * comp[vT]
+        p += a1 * comp[vB]
+        r = b0 * comp[vA]
+        r += b1 * comp[vC]
+        d = p - r
+        d *= d
+        dd += d
+        p += r
+        p *= p
+        ss += p
+    half = np.arctan2(np.sqrt(dd, out=dd), np.sqrt(ss, out=ss))        # theta / 2
+    tau, rr = tan_terms(half.copy())                                     # kernels.sin_cos
+    sin_s = tau
+    sin_s *= rr
+    sin_s *= 2.0
+    cos_s = rr
+    cos_s *= 2.0
+    cos_s -= 1.0
+    inv_sin_s = _inverse_or_zero(sin_s)
+    inv_width = _inverse_or_zero(x_short - x_long)
+    hard_run = th_long > _SLERP_FAST_MAX_ANGLE
+    hard_run |= th_short > _SLERP_FAST_MAX_ANGLE
+    hard_run |= half > 0.5 * _SLERP_FAST_MAX_ANGLE
     # ---- per pixel, only the span slerp. s = s0 + x ds along the span; with
     # t = tan(s theta / 2) and r = 1 / (1 + t^2): sin(s theta) = 2 t r, cos(s theta) = 2 r - 1,
     # so I = c0 I_long + c1 I_short = 2 r (I_long + t K) - I_long, K = (I_short - cos theta
     # I_long) / sin theta (c1 = sin(s theta) / sin theta, c0 = cos(s theta) - cos theta c1)
     rep = c.repeat
-    s0 = (c.col + 0.5 - x_long) * inv_width
-    s_last = s0 + inv_width * (length - 1)
-    half = 0.5 * th_s
+    s0 = c.col + 0.5
+    s0 -= x_long
+    s0 *= inv_width
+    s_last = inv_width * (length - 1)
+    s_last += s0
     offset = c.offset
     clip = bool(np.any((np.minimum(s0, s_last) < -_SPAN_TOLERANCE) | (np.maximum(s0, s_last) > 1 + _SPAN_TOLERANCE)))
     if clip or gbuf.perspective:
@@ -451,17 +531,23 @@ def _slerp_chunk(gbuf, ctx, c):
         s *= rep(half)
         t = s
     else:                                   # s theta / 2 is linear along the run itself
-        t = rep(half * inv_width)
+        inv_width *= half
+        t = rep(inv_width)
         t *= offset
-        t += rep(half * s0)
-    np.tan(t, out=t)
-    r = t * t
-    r += 1.0
-    np.divide(1.0, r, out=r)
-    values = rep(2.0 * inv_sin_s * (l_short - cos_s * l_long))
+        s0 *= half
+        t += rep(s0)
+    t, r = tan_terms(t)
+    k = cos_s
+    k *= l_long
+    np.subtract(l_short, k, out=k)
+    k *= inv_sin_s
+    k *= 2.0
+    values = rep(k)
     values *= t
-    values += rep(2.0 * l_long)
+    l_long *= 2.0
+    values += rep(l_long)
     values *= r
+    l_long *= 0.5
     values -= rep(l_long)
     return values, gbuf.runs.pixels_of(np.flatnonzero(hard_run) + c.a)
 
