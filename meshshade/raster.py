@@ -628,13 +628,23 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         short *= n_f
         short += s_tri
         ll = long_left[s_tri]
-        e_left = np.where(ll, s_tri, short)
-        e_right = np.where(ll, short, s_tri)
+        # e_left = where(ll, s_tri, short) and e_right the other one, by integer arithmetic
+        # (np.where costs several adds on unpredictable masks here)
+        e_left = s_tri - short
+        e_left *= ll
+        e_left += short
+        e_right = s_tri + short
+        e_right -= e_left
         Lax, Lay, Ldx, Ldy, Lk = (t[e_left] for t in edges)
         Rax, Ray, Rdx, Rdy, Rk = (t[e_right] for t in edges)
+        # the row's offset from each edge's upper endpoint, shared by the edge's x at the
+        # row and by its edge function
+        cL, cR = yc - Lay, yc - Ray
         with np.errstate(invalid="ignore"):
-            xl = Lax + (yc - Lay) * Lk
-            xr = Rax + (yc - Ray) * Rk
+            xl = cL * Lk
+            xl += Lax
+            xr = cR * Rk
+            xr += Rax
         # only an overflowing slope can give NaN (0 * inf); infinities are clipped below
         for est in (xl, xr):
             if np.isnan(est).any():
@@ -642,16 +652,28 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations
         # as ``_edge`` (so shared edges agree bit for bit); the row term is shared by
         # the two evaluations on each side
-        cL = (yc - Lay) * Ldx
-        cR = (yc - Ray) * Rdx
+        cL *= Ldx
+        cR *= Rdx
+
+        def edge_at(col, half, ax, dy, c):          # E at the x = col + half, on the span's row
+            e = col + half
+            e -= ax
+            e *= dy
+            e -= c
+            return e
+
         # first inside column: centre on or right of the left edge (E >= 0)
-        i0 = np.ceil(np.clip(xl, -1.0, width + 1.0) - 0.5)
-        i0 -= ((i0 - 0.5 - Lax) * Ldy - cL) >= 0             # pixel i0-1 is inside too
-        i0 += ((i0 + 0.5 - Lax) * Ldy - cL) < 0              # pixel i0 is outside
+        i0 = np.clip(xl, -1.0, width + 1.0, out=xl)
+        i0 -= 0.5
+        np.ceil(i0, out=i0)
+        i0 -= edge_at(i0, -0.5, Lax, Ldy, cL) >= 0            # pixel i0-1 is inside too
+        i0 += edge_at(i0, 0.5, Lax, Ldy, cL) < 0              # pixel i0 is outside
         # first outside column: centre on or right of the right edge (E >= 0)
-        i1 = np.ceil(np.clip(xr, -1.0, width + 1.0) - 0.5)
-        i1 += ((i1 + 0.5 - Rax) * Rdy - cR) < 0              # pixel i1 is still inside
-        i1 -= ((i1 - 0.5 - Rax) * Rdy - cR) >= 0             # pixel i1-1 is outside
+        i1 = np.clip(xr, -1.0, width + 1.0, out=xr)
+        i1 -= 0.5
+        np.ceil(i1, out=i1)
+        i1 += edge_at(i1, 0.5, Rax, Rdy, cR) < 0              # pixel i1 is still inside
+        i1 -= edge_at(i1, -0.5, Rax, Rdy, cR) >= 0            # pixel i1-1 is outside
         i0 = np.clip(i0, 0, width).astype(np.intp)
         i1 = np.clip(i1, 0, width).astype(np.intp)
         cols = np.maximum(i1 - i0, 0)
@@ -663,8 +685,16 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         if n_total == 0:
             continue
         s_face = (fid + start)[s_tri]
-        s_d0 = (d[0][s_tri] + gx[s_tri] * (i0 + 0.5 - x[0][s_tri]) + gy[s_tri] * (yc - y[0][s_tri]))
+        # depth at each span's first pixel centre, relative to vertex 0:
+        # d0 + gx (x - x0) + gy (y - y0)
         s_gx = gx[s_tri]
+        s_d0 = i0 + 0.5
+        s_d0 -= x[0][s_tri]
+        s_d0 *= s_gx
+        s_d0 += d[0][s_tri]
+        dy0 = yc - y[0][s_tri]
+        dy0 *= gy[s_tri]
+        s_d0 += dy0
         s_pix0 = s_row * width + i0
         cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
         bounds = np.unique(np.concatenate([[0], cut, [len(cols)]]))

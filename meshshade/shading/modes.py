@@ -275,8 +275,12 @@ def _phong_chunk(gbuf, ctx, c):
     threshold = _PHONG_GRAM_MIN_S2
     if gbuf.perspective:                              # compare the true s^2 = |M|^2 / Q^2
         threshold = _PHONG_GRAM_MIN_S2 * gbuf.perspective_q[c.lo:c.hi] ** 2
-    hard = np.flatnonzero(s2 < threshold) + c.lo
-    np.maximum(s2, threshold, out=s2)
+    short = s2 < threshold
+    if short.any():
+        hard = np.flatnonzero(short) + c.lo
+        np.maximum(s2, threshold, out=s2)
+    else:
+        hard = np.zeros(0, dtype=np.intp)
     values /= np.sqrt(s2, out=s2)
     return values, hard
 
@@ -519,7 +523,8 @@ def _slerp_chunk(gbuf, ctx, c):
     s_last = inv_width * (length - 1)
     s_last += s0
     offset = c.offset
-    clip = bool(np.any((np.minimum(s0, s_last) < -_SPAN_TOLERANCE) | (np.maximum(s0, s_last) > 1 + _SPAN_TOLERANCE)))
+    clip = bool(s0.size) and (min(s0.min(), s_last.min()) < -_SPAN_TOLERANCE
+                              or max(s0.max(), s_last.max()) > 1 + _SPAN_TOLERANCE)
     if clip or gbuf.perspective:
         s = rep(inv_width)
         s *= offset
