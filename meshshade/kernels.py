@@ -90,12 +90,36 @@ def sin_cos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sin = 2t / (1 + t^2), cos = (1 - t^2) / (1 + t^2).
 
     One SIMD ``tan`` instead of NumPy's float64 ``sin`` and ``cos``, which are
-    several times slower here; accurate to a few ulp, also near 0 and pi.
+    several times slower here; accurate to a few ulp, also near 0 and pi. ``x``
+    is left as it is; the results are built in place on fresh temporaries.
     """
-    t, r = tan_terms(0.5 * x)
-    sin = 2.0 * t * r
-    cos = 2.0 * r - 1.0
+    sin, cos = tan_terms(0.5 * x)
+    sin *= cos
+    sin *= 2.0                      # 2 t r
+    cos *= 2.0
+    cos -= 1.0                      # 2 r - 1
     return sin, cos
+
+
+def select_int(mask: np.ndarray, if_true: np.ndarray, if_false: np.ndarray) -> np.ndarray:
+    """``np.where(mask, if_true, if_false)`` for integer arrays, by arithmetic: exact for
+    integers, and np.where costs about eight adds on unpredictable masks here."""
+    out = if_true - if_false
+    out *= mask
+    out += if_false
+    return out
+
+
+def inverse_or_zero(x: np.ndarray) -> np.ndarray:
+    """1 / x, and 0 where x = 0, without ``np.divide(..., where=)`` or ``np.where``,
+    which cost several adds each on unpredictable masks here: x + (x == 0) is x
+    itself wherever x != 0, so the result is bit for bit 1 / x there."""
+    nz = x != 0
+    out = np.logical_not(nz).astype(np.float64)
+    out += x
+    np.divide(1.0, out, out=out)
+    out *= nz
+    return out
 
 
 def dot_soa(p, r) -> np.ndarray:

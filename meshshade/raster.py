@@ -24,6 +24,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .kernels import select_int
+
 __all__ = ["GBuffer", "Runs", "RunChunk", "rasterize", "fragments", "RasterStats"]
 
 _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -140,7 +142,13 @@ class _RunFields:
         """Start value and step (v0, dv), each (k,), of the screen-space interpolation
         sum_k w_k c_k of per-run corner values c0, c1, c2 (k,)."""
         e1, e2 = c1 - c0, c2 - c0
-        return c0 + e1 * self.w1 + e2 * self.w2, e1 * self.dw1 + e2 * self.dw2
+        v0 = e1 * self.w1
+        v0 += c0
+        v0 += e2 * self.w2
+        e1 *= self.dw1                    # e1, e2 are this call's own temporaries
+        e2 *= self.dw2
+        e1 += e2
+        return v0, e1
 
 
 @dataclass(frozen=True, eq=False)
@@ -480,6 +488,16 @@ def _edge(ax, ay, bx, by, px, py):
     return (px - ax) * (by - ay) - (py - ay) * (bx - ax)
 
 
+def _edge_on_row(col, half, ax, dy, row_term):
+    """``_edge`` at x = col + half on a span's row, with its row term (p_y - a_y) d_x
+    given: the same operations in the same order, in place on one temporary."""
+    e = col + half
+    e -= ax
+    e *= dy
+    e -= row_term
+    return e
+
+
 def _spread_index(counts: np.ndarray) -> np.ndarray | None:
     """How per-span (or per-run) values reach their ``counts.sum()`` pixels: None when the
     spans are long on average, for ``np.repeat`` (which costs per span), else each
@@ -628,12 +646,8 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         short *= n_f
         short += s_tri
         ll = long_left[s_tri]
-        # e_left = where(ll, s_tri, short) and e_right the other one, by integer arithmetic
-        # (np.where costs several adds on unpredictable masks here)
-        e_left = s_tri - short
-        e_left *= ll
-        e_left += short
-        e_right = s_tri + short
+        e_left = select_int(ll, s_tri, short)
+        e_right = s_tri + short                              # the other one
         e_right -= e_left
         Lax, Lay, Ldx, Ldy, Lk = (t[e_left] for t in edges)
         Rax, Ray, Rdx, Rdy, Rk = (t[e_right] for t in edges)
@@ -655,25 +669,18 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         cL *= Ldx
         cR *= Rdx
 
-        def edge_at(col, half, ax, dy, c):          # E at the x = col + half, on the span's row
-            e = col + half
-            e -= ax
-            e *= dy
-            e -= c
-            return e
-
         # first inside column: centre on or right of the left edge (E >= 0)
         i0 = np.clip(xl, -1.0, width + 1.0, out=xl)
         i0 -= 0.5
         np.ceil(i0, out=i0)
-        i0 -= edge_at(i0, -0.5, Lax, Ldy, cL) >= 0            # pixel i0-1 is inside too
-        i0 += edge_at(i0, 0.5, Lax, Ldy, cL) < 0              # pixel i0 is outside
+        i0 -= _edge_on_row(i0, -0.5, Lax, Ldy, cL) >= 0            # pixel i0-1 is inside too
+        i0 += _edge_on_row(i0, 0.5, Lax, Ldy, cL) < 0              # pixel i0 is outside
         # first outside column: centre on or right of the right edge (E >= 0)
         i1 = np.clip(xr, -1.0, width + 1.0, out=xr)
         i1 -= 0.5
         np.ceil(i1, out=i1)
-        i1 += edge_at(i1, 0.5, Rax, Rdy, cR) < 0              # pixel i1 is still inside
-        i1 -= edge_at(i1, -0.5, Rax, Rdy, cR) >= 0            # pixel i1-1 is outside
+        i1 += _edge_on_row(i1, 0.5, Rax, Rdy, cR) < 0              # pixel i1 is still inside
+        i1 -= _edge_on_row(i1, -0.5, Rax, Rdy, cR) >= 0            # pixel i1-1 is outside
         i0 = np.clip(i0, 0, width).astype(np.intp)
         i1 = np.clip(i1, 0, width).astype(np.intp)
         cols = np.maximum(i1 - i0, 0)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import angle_between_soa, dot_soa, normalize, sin_cos, slerp, tan_terms
+from ..kernels import angle_between_soa, dot_soa, inverse_or_zero, normalize, select_int, sin_cos, slerp, tan_terms
 from . import ModeResult
 
 __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong", "shade_slerp",
@@ -235,23 +235,15 @@ def _phong_chunk(gbuf, ctx, c):
     covered pixels) of pixels whose lerped normal is too short for the quadratic form."""
     vid, vnt, light = c.vid, ctx.mesh.vertex_normals_t, ctx.light
     q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
-    w1, w2, dw1, dw2 = c.w1, c.w2, c.dw1, c.dw2
-    # per run: N0 + x dN by axis (``_RunFields.lerp``, in place), and the dot products
-    # |N0|^2, 2 N0 . dN, |dN|^2, L . N0, L . dN summed axis by axis
+    # per run: N0 + x dN by axis, and the dot products |N0|^2, 2 N0 . dN, |dN|^2,
+    # L . N0, L . dN summed axis by axis
     a, b2, cc, d0, dd = (np.zeros(c.face.size) for _ in range(5))
     for axis in range(3):
-        c0, e1, e2 = (vnt[axis][vid[k]] for k in range(3))
+        corners = [vnt[axis][vid[k]] for k in range(3)]
         if q is not None:
-            c0, e1, e2 = c0 * q[0], e1 * q[1], e2 * q[2]
-        e1 -= c0
-        e2 -= c0
-        n0 = e1 * w1
-        n0 += c0
-        n0 += e2 * w2
-        dn = e1
-        dn *= dw1
-        e2 *= dw2
-        dn += e2
+            for ck, qk in zip(corners, q):
+                ck *= qk
+        n0, dn = c.lerp(*corners)
         la = light[axis]
         d0 += la * n0
         dd += la * dn
@@ -381,46 +373,15 @@ def slerp_normals(gbuf, ctx, idx=None):
 
 def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     """c0, c1 with slerp = c0 P + c1 R: c1 = sin(t theta)/sin theta and
-    c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1, with sin and
-    cos through tan(t theta / 2) as in ``kernels.sin_cos`` (the same operations, so
-    the same bits), in place on fresh temporaries.
+    c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1.
 
     ``inv_sin_theta`` is 0 where theta = 0, which gives c0 = 1, c1 = 0: exact,
     since then P = R.
     """
-    h = t * theta
-    h *= 0.5
-    tau, r = tan_terms(h)
-    c1 = tau
-    c1 *= r
-    c1 *= 2.0                                # sin(t theta)
+    c1, c0 = sin_cos(t * theta)                  # sin(t theta), cos(t theta)
     c1 *= inv_sin_theta
-    c0 = r
-    c0 *= 2.0
-    c0 -= 1.0                                # cos(t theta)
     c0 -= cos_theta * c1
     return c0, c1
-
-
-def _inverse_or_zero(x):
-    """1 / x, and 0 where x = 0, without ``np.divide(..., where=)`` or ``np.where``,
-    which cost several adds each on unpredictable masks here: x + (x == 0) is x
-    itself wherever x != 0, so the result is bit for bit 1 / x there."""
-    nz = x != 0
-    out = np.logical_not(nz).astype(np.float64)
-    out += x
-    np.divide(1.0, out, out=out)
-    out *= nz
-    return out
-
-
-def _select(mask, if_true, if_false):
-    """``np.where(mask, if_true, if_false)`` for integer arrays, by arithmetic (exact
-    for integers; np.where costs about eight adds on unpredictable masks here)."""
-    out = if_true - if_false
-    out *= mask
-    out += if_false
-    return out
 
 
 #: Span parameters this far outside [0, 1] (rounding at a span's ends) are left
@@ -446,7 +407,7 @@ def _slerp_chunk(gbuf, ctx, c):
     yM = Y[vM]
     upper = ry < yM
     # the short edge is T->M above the middle corner, M->B below it
-    vA, vC = _select(upper, vT, vM), _select(upper, vM, vB)
+    vA, vC = select_int(upper, vT, vM), select_int(upper, vM, vB)
     xT, yT, xB, yB = X[vT], Y[vT], X[vB], Y[vB]
     xA, yA, xC, yC = X[vA], Y[vA], X[vC], Y[vC]
     # edge positions at the row. Both denominators are > 0: a face covers the row centres
@@ -469,7 +430,7 @@ def _slerp_chunk(gbuf, ctx, c):
         u, v = u * q[vB] / q_long, v * q[vC] / q_short
     # per-mesh pair tables (3, F) are indexed by the corner opposite the pair: M for the
     # long edge, B for T->M and T for M->B
-    i_long, i_short = iM, _select(upper, iB, iT)
+    i_long, i_short = iM, select_int(upper, iB, iT)
     ang, (cos_e, isin_e) = mesh.edge_angles.ravel(), (t.ravel() for t in mesh.edge_trig)
     th_long, th_short = ang[i_long], ang[i_short]
     a0, a1 = _slerp_coefficients(u, th_long, isin_e[i_long], cos_e[i_long])
@@ -500,15 +461,9 @@ def _slerp_chunk(gbuf, ctx, c):
         p *= p
         ss += p
     half = np.arctan2(np.sqrt(dd, out=dd), np.sqrt(ss, out=ss))        # theta / 2
-    tau, rr = tan_terms(half.copy())                                     # kernels.sin_cos
-    sin_s = tau
-    sin_s *= rr
-    sin_s *= 2.0
-    cos_s = rr
-    cos_s *= 2.0
-    cos_s -= 1.0
-    inv_sin_s = _inverse_or_zero(sin_s)
-    inv_width = _inverse_or_zero(x_short - x_long)
+    sin_s, cos_s = sin_cos(2.0 * half)
+    inv_sin_s = inverse_or_zero(sin_s)
+    inv_width = inverse_or_zero(x_short - x_long)
     hard_run = th_long > _SLERP_FAST_MAX_ANGLE
     hard_run |= th_short > _SLERP_FAST_MAX_ANGLE
     hard_run |= half > 0.5 * _SLERP_FAST_MAX_ANGLE
