@@ -13,7 +13,35 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Mesh"]
+__all__ = ["Mesh", "EdgeTables"]
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeTables:
+    """For each face and each pair of its corners (indexed by the corner k opposite the
+    pair), the angle theta between the pair's vertex normals, and the slerp's constants.
+
+    Attributes
+    ----------
+    angle : (3, F) float64
+        theta in [0, pi], by Kahan's ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and
+        pi; no acos).
+    versine : (3, F) float64
+        1 - cos theta = 1 - P . R, accurate for small theta where 1 - cos would cancel;
+        the Gram form of a combination of corner normals needs only these
+        (|sum c_k n_k|^2 = (sum c_k)^2 - 2 sum_{i<j} c_i c_j h_ij for unit n_k).
+    inv_sin : (3, F) float64
+        1 / sin theta, and 0 where theta = 0 (equal normals, where slerp is exact with
+        c0 = 1, c1 = 0).
+    max_angle : float
+        The largest theta (0 for a mesh without faces): a pass can skip per-pixel tests
+        for nearly antiparallel pairs that the mesh does not have.
+    """
+
+    angle: np.ndarray
+    versine: np.ndarray
+    inv_sin: np.ndarray
+    max_angle: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,33 +106,44 @@ class Mesh:
         return is_closed(self.vertices, self.faces)
 
     @cached_property
-    def edge_angles(self) -> np.ndarray:
-        """(3, F) float64: angle between the corner normals opposite corner k, by
-        Kahan's ``2 atan2(|P - R|, |P + R|)`` (accurate near 0 and pi; no acos)."""
-        from .kernels import angle_between_soa, corners_soa
+    def edge_tables(self) -> EdgeTables:
+        """Per-face tables of the corner-normal pairs, in one batched pass (see
+        ``EdgeTables``)."""
+        from .kernels import corners_soa, inverse_or_zero
         from .normals import TABLE_BATCH
 
         n, ft = self.vertex_normals_t, self.faces_t
-        out = np.empty((3, ft.shape[1]))
+        angle, versine, inv_sin = (np.empty((3, ft.shape[1])) for _ in range(3))
         for lo in range(0, ft.shape[1], TABLE_BATCH):                # bounded temporaries
             sl = slice(lo, lo + TABLE_BATCH)
             c = corners_soa(n, ft, sl)
-            out[0, sl] = angle_between_soa(c[1], c[2])
-            out[1, sl] = angle_between_soa(c[0], c[2])
-            out[2, sl] = angle_between_soa(c[0], c[1])
-        return out
+            for k, (i, j) in enumerate(((1, 2), (0, 2), (0, 1))):    # the pair opposite corner k
+                # d2 = |P - R|^2, s2 = |P + R|^2 and m = d2 + s2 (4 for unit P, R); with
+                # tan(theta / 2) = d / s: theta = 2 atan2(d, s) (Kahan), 1 - cos theta =
+                # 2 d2 / m and sin theta = 2 d s / m, each accurate near 0 and near pi
+                d2, s2 = np.zeros(c[i][0].size), np.zeros(c[i][0].size)
+                for p, r in zip(c[i], c[j]):
+                    e = p - r
+                    e *= e
+                    d2 += e
+                    np.add(p, r, out=e)
+                    e *= e
+                    s2 += e
+                m = d2 + s2
+                m = inverse_or_zero(m)                        # 0 only for zero normals: theta = 0
+                d, s = np.sqrt(d2), np.sqrt(s2)
+                angle[k, sl] = np.arctan2(d, s)
+                angle[k, sl] *= 2.0
+                d2 *= m
+                d2 *= 2.0
+                versine[k, sl] = d2
+                d *= s
+                d *= 2.0
+                d *= m                                       # sin theta
+                inv_sin[k, sl] = inverse_or_zero(d)
+        return EdgeTables(angle, versine, inv_sin, float(angle.max(initial=0.0)))
 
-    @cached_property
-    def edge_trig(self) -> tuple[np.ndarray, np.ndarray]:
-        """(cos theta, 1 / sin theta) of ``edge_angles``, each (3, F); 1/sin is 0
-        where theta = 0 (equal normals, where slerp is exact with c0 = 1, c1 = 0)."""
-        from .kernels import sin_cos
-        from .normals import TABLE_BATCH
-
-        a = self.edge_angles.ravel()
-        cos, inv_sin = np.empty(a.size), np.zeros(a.size)
-        for lo in range(0, a.size, TABLE_BATCH):                     # bounded temporaries
-            sl = slice(lo, lo + TABLE_BATCH)
-            s, cos[sl] = sin_cos(a[sl])
-            np.divide(1.0, s, out=inv_sin[sl], where=s > 0)
-        return cos.reshape(3, -1), inv_sin.reshape(3, -1)
+    @property
+    def edge_angles(self) -> np.ndarray:
+        """(3, F) float64, ``edge_tables.angle``."""
+        return self.edge_tables.angle

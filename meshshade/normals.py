@@ -183,33 +183,26 @@ def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: 
 def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     """True for a closed, consistently wound, outward-facing mesh.
 
-    Topology is taken on the position-welded vertices, so split rims (flat
-    caps) still count as closed. Every undirected edge must be used exactly
-    twice, once in each direction, and the signed volume must be positive.
+    Every undirected edge must be used exactly twice, once in each direction,
+    and the signed volume must be positive. The edges are first paired on the
+    vertex ids as given (as trimesh's ``is_watertight`` does); only if that
+    fails are they paired again on the position-welded vertices, so split rims
+    (flat caps, seams) still count as closed. Welding only merges vertices, so
+    a mesh closed on its own ids is closed for back-face culling whatever a
+    weld would add; most meshes are, and skip the weld's sort.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64; faces : (F, 3) int
     """
     f = np.asarray(faces, dtype=np.intp)
-    if len(f) == 0:
+    if len(f) == 0 or f.size % 2:
         return False
-    welded = weld(vertices)
-    n = int(welded.max()) + 1
     ft = np.ascontiguousarray(f.T)                           # (3, F): 1-D gathers
-    ids = welded[ft]
-    if f.size % 2:
-        return False
-    # one sort: undirected edge key, with the direction in the lowest bit. Closed and
-    # consistently wound <=> the sorted keys come in pairs (k, 0), (k, 1) (an edge used
-    # more than twice puts two equal directions into one pair)
-    key = np.empty(f.size, dtype=np.int64)
-    for k in range(3):
-        a, b = ids[k].astype(np.int64), ids[(k + 1) % 3].astype(np.int64)
-        if np.any(a == b):
+    if not _edges_pair_up(ft, len(vertices)):
+        welded = weld(vertices)
+        if not _edges_pair_up(welded[ft], int(welded.max()) + 1):
             return False
-        key[k * len(f):(k + 1) * len(f)] = (np.minimum(a, b) * n + np.maximum(a, b)) * 2 + (a > b)
-    del ids
-    key.sort()
-    edge, direction = key >> 1, key & 1
-    if not (np.all(edge[0::2] == edge[1::2]) and np.all(direction[0::2] == 0) and np.all(direction[1::2] == 1)):
-        return False
     # signed volume (divergence theorem), SoA, about a vertex of the mesh (any point near
     # it keeps the terms small; the volume does not depend on the origin)
     v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
@@ -220,6 +213,41 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
         p = corners_soa(v, ft, sl)
         volume += float(dot_soa(p[0], cross_soa(p[1], p[2])).sum()) / 6
     return bool(volume > 0)
+
+
+def _edges_pair_up(ids: np.ndarray, n: int) -> bool:
+    """Whether the directed edges of faces ``ids`` (3, F) intp, over vertex ids < ``n``,
+    pair up: each undirected edge used exactly twice, once in each direction, and no
+    edge from a vertex to itself.
+
+    One sort: key = 2 (undirected edge) + (direction bit). Closed and consistently
+    wound <=> the sorted keys come in pairs (2e, 2e + 1); an edge used more than twice
+    puts two equal directions into one pair. Keys are built and pairs checked in
+    batches, so the only large array is the keys themselves (fresh pages cost more than
+    the arithmetic on a cold first frame).
+    """
+    n_faces = ids.shape[1]
+    key = np.empty(3 * n_faces, dtype=np.int64)
+    for lo in range(0, n_faces, TABLE_BATCH):
+        hi = min(lo + TABLE_BATCH, n_faces)
+        for k in range(3):
+            a, b = ids[k, lo:hi], ids[(k + 1) % 3, lo:hi]
+            if np.any(a == b):
+                return False
+            out = key[k * n_faces + lo:k * n_faces + hi]
+            small = np.minimum(a, b)
+            np.maximum(a, b, out=out)
+            out *= 2
+            out += a > b                                     # direction bit
+            small *= 2 * n
+            out += small                                     # (min n + max) 2 + (a > b)
+    key.sort()
+    pairs = key.reshape(-1, 2)
+    for lo in range(0, len(pairs), TABLE_BATCH):
+        first, second = pairs[lo:lo + TABLE_BATCH, 0], pairs[lo:lo + TABLE_BATCH, 1]
+        if np.any(first & 1) or not np.all(second - first == 1):
+            return False
+    return True
 
 
 def winding_number(point: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> float:

@@ -38,8 +38,11 @@ FACE_BATCH = 1 << 18
 #: rather than gathered per pixel (``RunChunk.repeat``).
 _LONG_RUNS = 8
 #: Covered pixels per ``RunChunk``: the shading passes' temporaries (a few arrays of
-#: this many float64) stay in cache and are reused across chunks.
-RUN_CHUNK = 1 << 16
+#: this many float64) stay in cache and are reused across chunks. Measured here: 2^15
+#: beat 2^16 by about 10% in the Phong and slerp passes at 1M triangles and 512^2 (their
+#: dozens of per-run temporaries fit the 2 MB L2), and 2^14 or 2^15 made no difference
+#: at 40k triangles or at 2048^2.
+RUN_CHUNK = 1 << 15
 FRAGMENT_BATCH = 1 << 21
 
 

@@ -121,3 +121,29 @@ def test_slerp_near_antiparallel_is_unit_and_finite(a, b, log_eps, t):
     assert np.all(np.isfinite(q))
     assert abs(np.linalg.norm(q) - 1) < 1e-14
     np.testing.assert_allclose(slerp(p[None], r[None], np.array([0.0]), fb)[0][0], p, atol=1e-12)
+
+
+def test_edge_tables_against_closed_forms():
+    """Mesh.edge_tables against the analytic angle, 1 - cos and 1 / sin of normals set at
+    known angles, from 1e-12 rad to pi - 1e-9 (versine in the form 2 sin^2(theta / 2),
+    which does not cancel near 0)."""
+    from meshshade.mesh import Mesh
+
+    thetas = np.array([1e-12, 1e-7, 1e-3, 0.5, 1.0, 2.0, 3.0, math.pi - 1e-6, math.pi - 1e-9])
+    k = len(thetas)
+    # one face per angle: corner 0 along x, corner 1 at theta from it, corner 2 along z
+    # (at pi / 2 from both), so all three pair tables are exercised
+    normals = np.concatenate([np.tile([1.0, 0.0, 0.0], (k, 1)),
+                              np.stack([np.cos(thetas), np.sin(thetas), np.zeros(k)], axis=1),
+                              np.tile([0.0, 0.0, 1.0], (k, 1))])
+    faces = np.stack([np.arange(k), np.arange(k) + k, np.arange(k) + 2 * k], axis=1)
+    t = Mesh(np.random.default_rng(0).normal(size=(3 * k, 3)), faces, normals).edge_tables
+    np.testing.assert_allclose(t.angle[2], thetas, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(t.versine[2], 2 * np.sin(thetas / 2) ** 2, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(t.inv_sin[2] * np.sin(thetas), 1.0, rtol=1e-8)     # sin itself is rounded near pi
+    np.testing.assert_allclose(t.angle[:2], math.pi / 2, rtol=1e-15)
+    np.testing.assert_allclose(t.versine[:2], 1.0, rtol=1e-15)
+    np.testing.assert_allclose(t.inv_sin[:2], 1.0, rtol=1e-15)
+    # equal normals: theta = 0, and 1 / sin is 0 (slerp is then exact with c0 = 1, c1 = 0)
+    same = Mesh(np.eye(3), np.array([[0, 1, 2]]), np.tile([0.0, 0.0, 1.0], (3, 1))).edge_tables
+    assert np.all(same.angle == 0) and np.all(same.versine == 0) and np.all(same.inv_sin == 0)

@@ -181,8 +181,9 @@ def test_sphere_psnr_matches_independent_renderer(facets):
 
 
 # (sphere, 96) and (sine2, 40) have more faces than covered pixels, which switches the
-# passes from per-face tables to per-pixel vertex gathers
-@pytest.mark.parametrize("shape,facets", CASES + [("sine", 2), ("cylinder", 5), ("sphere", 96), ("sine2", 40)])
+# passes from per-face tables to per-pixel vertex gathers; (cylinder, 3) has vertex normals
+# 120 degrees apart, so wide spans on the Gram-form fast path
+@pytest.mark.parametrize("shape,facets", CASES + [("sine", 2), ("cylinder", 3), ("cylinder", 5), ("sphere", 96), ("sine2", 40)])
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 def test_fast_intensities_equal_the_explicit_vector_normals(shape, facets, projection):
     """Phong (Duff's identity with a per-run quadratic for |lerp|^2) and slerp (scalar run-length

@@ -19,10 +19,12 @@ N . L, and N . L is *linear* in the interpolated normal:
   loses digits) take the explicit vector path.
 * slerp: a slerp of unit vectors is the combination c0 P + c1 R, so its
   N . L is c0 (P . L) + c1 (R . L); the angle between the two edge normals of
-  a span is Kahan's atan2 form on those normals. The edge
+  a span is Kahan's atan2 form, with |P - R|^2 taken in the Gram form from the
+  per-mesh versine tables (``Mesh.edge_tables``), so no normal is gathered. The edge
   slerps are constant along a span, so they are evaluated once per visible
   span (a run of pixels of one face on one row); only the span slerp is per
-  pixel. Nearly antiparallel ends take the explicit vector path.
+  pixel. Nearly antiparallel ends, and spans wider than pi - 0.25, take the
+  explicit vector path.
 
 The explicit vector paths (``phong_normal``, ``slerp_normals``) compute the
 per-pixel normals when a metric or output asks for them, and the tests hold
@@ -237,7 +239,6 @@ def _phong_chunk(gbuf, ctx, c):
     q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
     # per run: N0 + x dN by axis, and the dot products |N0|^2, 2 N0 . dN, |dN|^2,
     # L . N0, L . dN summed axis by axis
-    a, b2, cc, d0, dd = (np.zeros(c.face.size) for _ in range(5))
     for axis in range(3):
         corners = [vnt[axis][vid[k]] for k in range(3)]
         if q is not None:
@@ -245,6 +246,10 @@ def _phong_chunk(gbuf, ctx, c):
                 ck *= qk
         n0, dn = c.lerp(*corners)
         la = light[axis]
+        if axis == 0:                                # the sums start from the first axis
+            d0, dd, b2 = la * n0, la * dn, n0 * dn
+            a, cc = np.multiply(n0, n0, out=n0), np.multiply(dn, dn, out=dn)
+            continue
         d0 += la * n0
         dd += la * dn
         b2 += n0 * dn
@@ -384,6 +389,17 @@ def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     return c0, c1
 
 
+#: Span angles above this take the explicit vector path: near pi the Gram form's |P + R|^2
+#: (~ (pi - theta)^2, from terms of size 4) has an absolute error of a few ulp, which moves
+#: the slerp by ~1e-16 / (pi - theta)^3; at pi - 0.25 that is under 1e-14.
+_SLERP_GRAM_MAX_ANGLE = np.pi - 0.25
+
+#: Bounds of |P - R|^2 for the span angle (see ``_slerp_chunk``): the floor keeps the
+#: lerp limit of a span angle that rounds to 0, and the ceiling (the double below 4) keeps
+#: sin theta > 0 on antiparallel spans, which take the vector path anyway.
+_SPAN_MIN_D2 = 1e-200
+_SPAN_MAX_D2 = float(np.nextafter(4.0, 0.0))
+
 #: Span parameters this far outside [0, 1] (rounding at a span's ends) are left
 #: unclipped: the slerp's value moves by about that much times the span angle.
 _SPAN_TOLERANCE = 1e-13
@@ -431,10 +447,12 @@ def _slerp_chunk(gbuf, ctx, c):
     # per-mesh pair tables (3, F) are indexed by the corner opposite the pair: M for the
     # long edge, B for T->M and T for M->B
     i_long, i_short = iM, select_int(upper, iB, iT)
-    ang, (cos_e, isin_e) = mesh.edge_angles.ravel(), (t.ravel() for t in mesh.edge_trig)
+    tables = mesh.edge_tables
+    ang, ver_e, isin_e = tables.angle.ravel(), tables.versine.ravel(), tables.inv_sin.ravel()
     th_long, th_short = ang[i_long], ang[i_short]
-    a0, a1 = _slerp_coefficients(u, th_long, isin_e[i_long], cos_e[i_long])
-    b0, b1 = _slerp_coefficients(v, th_short, isin_e[i_short], cos_e[i_short])
+    h_tb, h_tm, h_mb = ver_e[i_long], ver_e[iB], ver_e[iT]      # pairs opposite M, B, T
+    a0, a1 = _slerp_coefficients(u, th_long, isin_e[i_long], 1.0 - h_tb)
+    b0, b1 = _slerp_coefficients(v, th_short, isin_e[i_short], 1.0 - ver_e[i_short])
     vl = ctx.vertex_light
     l_long = a0 * vl[vT]
     l_long += a1 * vl[vB]
@@ -444,29 +462,51 @@ def _slerp_chunk(gbuf, ctx, c):
         sign = gbuf.face_sign[rf]
         l_long *= sign
         l_short *= sign
-    # the span angle between the two edge normals P, R, by Kahan's 2 atan2(|P - R|, |P + R|)
-    # on the edge normals themselves (per run): acos of their dot product would lose every
-    # digit below ~1e-8 rad and the antiparallel test below would be blurred to ~1e-8.
-    # |P - R|^2 and |P + R|^2 are summed component by component, no vectors kept.
-    dd, ss = np.zeros(rf.size), np.zeros(rf.size)
-    for comp in mesh.vertex_normals_t:
-        p = a0 * comp[vT]
-        p += a1 * comp[vB]
-        r = b0 * comp[vA]
-        r += b1 * comp[vC]
-        d = p - r
-        d *= d
-        dd += d
-        p += r
-        p *= p
-        ss += p
-    half = np.arctan2(np.sqrt(dd, out=dd), np.sqrt(ss, out=ss))        # theta / 2
-    sin_s, cos_s = sin_cos(2.0 * half)
-    inv_sin_s = inverse_or_zero(sin_s)
+    # the span angle between the two edge normals P = a0 nT + a1 nB and R (b0 nT + b1 nM
+    # above M, b0 nM + b1 nB below), by Kahan's 2 atan2(|P - R|, |P + R|): acos(P . R) would
+    # lose every digit below ~1e-8 rad. For unit corner normals a combination
+    # X = xT nT + xM nM + xB nB has |X|^2 = (xT + xM + xB)^2 - 2 sum_{i<j} x_i x_j h_ij, with
+    # h = 1 - n_i . n_j the per-mesh versine tables (the Gram form: no normal is gathered),
+    # and the h terms carry small angles without cancellation. P and R are unit, so
+    # |P + R|^2 = 4 - |P - R|^2, sin theta = |P - R| |P + R| / 2, cos theta = 1 - |P - R|^2 / 2.
+    up = upper.astype(np.float64)
+    low = 1.0 - up
+    rT, rB = b0 * up, b1 * low                      # R's coefficients on nT, nM, nB
+    rM = b1 * up
+    rM += b0 * low
+    np.subtract(a0, rT, out=rT)                     # P - R = (xT, -rM, xB)
+    np.subtract(a1, rB, out=rB)
+    d2 = a0 + a1                                    # xT - rM + xB = (a0 + a1) - (b0 + b1)
+    d2 -= b0
+    d2 -= b1
+    d2 *= d2
+    g = rT * h_tm
+    g += rB * h_mb
+    g *= rM
+    rT *= rB
+    rT *= h_tb
+    g -= rT
+    g *= 2.0
+    d2 += g
+    # a span angle that rounds to 0 while P != R would lose the span's lerp limit (the
+    # pass would return I_long); a tiny floor keeps it, and is exact when P = R (then
+    # I_short = I_long and K = 0). Spans near pi take the vector path (below).
+    np.clip(d2, _SPAN_MIN_D2, _SPAN_MAX_D2, out=d2)
+    d = np.sqrt(d2)
+    s2 = np.subtract(4.0, d2, out=g)                # |P + R|^2
+    s_len = np.sqrt(s2, out=s2)
+    half = np.arctan2(d, s_len)                     # theta / 2
+    d *= s_len
+    d *= 0.5                                        # sin theta
+    inv_sin_s = np.divide(1.0, d, out=d)
+    cos_s = d2
+    cos_s *= -0.5
+    cos_s += 1.0
     inv_width = inverse_or_zero(x_short - x_long)
-    hard_run = th_long > _SLERP_FAST_MAX_ANGLE
-    hard_run |= th_short > _SLERP_FAST_MAX_ANGLE
-    hard_run |= half > 0.5 * _SLERP_FAST_MAX_ANGLE
+    hard_run = half > 0.5 * _SLERP_GRAM_MAX_ANGLE
+    if tables.max_angle > _SLERP_FAST_MAX_ANGLE:              # the mesh has such edges
+        hard_run |= th_long > _SLERP_FAST_MAX_ANGLE
+        hard_run |= th_short > _SLERP_FAST_MAX_ANGLE
     # ---- per pixel, only the span slerp. s = s0 + x ds along the span; with
     # t = tan(s theta / 2) and r = 1 / (1 + t^2): sin(s theta) = 2 t r, cos(s theta) = 2 r - 1,
     # so I = c0 I_long + c1 I_short = 2 r (I_long + t K) - I_long, K = (I_short - cos theta
