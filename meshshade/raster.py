@@ -32,8 +32,13 @@ _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 #: Triangles set up at once, and fragments generated at once: these bound the
 #: rasterizer's temporary memory whatever the mesh size (PERFORMANCE.md:
-#: batches of triangles, folded into one packed z-buffer, give the same image).
-FACE_BATCH = 1 << 18
+#: batches of triangles, folded into one packed z-buffer, give the same image). They
+#: are small so that the dozens of per-face, per-span and per-fragment temporaries stay
+#: in the 2 MB L2: an elementwise op here costs about 0.4 ns per float64 up to 64k
+#: elements and 0.8 ns from 128k. Measured against 2^18 faces and 2^21 fragments, the
+#: rasterizer took 0.65x the time at 1M triangles (512^2 and 2048^2), 0.75x at 360
+#: triangles and 2048^2, and 0.9x at 40k triangles.
+FACE_BATCH = 1 << 13
 #: Mean run length above which per-run values are expanded with ``np.repeat``
 #: rather than gathered per pixel (``RunChunk.repeat``).
 _LONG_RUNS = 8
@@ -43,7 +48,7 @@ _LONG_RUNS = 8
 #: dozens of per-run temporaries fit the 2 MB L2), and 2^14 or 2^15 made no difference
 #: at 40k triangles or at 2048^2.
 RUN_CHUNK = 1 << 15
-FRAGMENT_BATCH = 1 << 21
+FRAGMENT_BATCH = 1 << 17
 
 
 @dataclass(frozen=True)
