@@ -222,7 +222,9 @@ def _edges_pair_up(ids: np.ndarray, n: int) -> bool:
 
     One sort: key = 2 (undirected edge) + (direction bit). Closed and consistently
     wound <=> the sorted keys come in pairs (2e, 2e + 1); an edge used more than twice
-    puts two equal directions into one pair. Keys are built and pairs checked in
+    puts two equal directions into one pair, and an edge from a vertex to itself has no
+    partner (its undirected key min n + max is no other edge's, and its direction bit is
+    0), so it fails the same test. Keys are built and pairs checked in
     batches, so the only large array is the keys themselves (fresh pages cost more than
     the arithmetic on a cold first frame).
     """
@@ -232,8 +234,6 @@ def _edges_pair_up(ids: np.ndarray, n: int) -> bool:
         hi = min(lo + TABLE_BATCH, n_faces)
         for k in range(3):
             a, b = ids[k, lo:hi], ids[(k + 1) % 3, lo:hi]
-            if np.any(a == b):
-                return False
             out = key[k * n_faces + lo:k * n_faces + hi]
             small = np.minimum(a, b)
             np.maximum(a, b, out=out)

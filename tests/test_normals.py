@@ -93,7 +93,8 @@ def test_weld_is_relative_to_scale():
         assert ids[1] == ids[2] and len(set(ids.tolist())) == 3
 
 
-@pytest.mark.parametrize("mutation", ["none", "flip_one", "drop_one", "duplicate_one", "two_shells", "fin"])
+@pytest.mark.parametrize("mutation", ["none", "flip_one", "drop_one", "duplicate_one", "two_shells", "fin",
+                                      "repeated_index"])
 def test_closedness_agrees_with_trimesh(mutation):
     """is_closed against trimesh's own watertight and winding checks (independent code)."""
     import trimesh
@@ -109,6 +110,8 @@ def test_closedness_agrees_with_trimesh(mutation):
     elif mutation == "two_shells":                       # two disjoint closed spheres
         f = np.vstack([f, f + len(v)])
         v = np.vstack([v, v + [3.0, 0.0, 0.0]])
+    elif mutation == "repeated_index":                   # a face with an edge from a vertex to itself
+        f[7, 1] = f[7, 0]
     elif mutation == "fin":                              # a third face on an existing edge
         a, b = f[0, 0], f[0, 1]
         v = np.vstack([v, [[0.0, 0.0, 2.0]]])
