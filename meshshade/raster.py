@@ -42,6 +42,10 @@ FACE_BATCH = 1 << 13
 #: Mean run length above which per-run values are expanded with ``np.repeat``
 #: rather than gathered per pixel (``RunChunk.repeat``).
 _LONG_RUNS = 8
+#: Mean run length below which every covered pixel is made a run of its own (fine
+#: meshes at low resolution, where nearly every run is one pixel anyway): then nothing
+#: is expanded along a run, and the passes skip their along-run terms (``RunChunk.unit``).
+_UNIT_RUNS = 1.25
 #: Covered pixels per ``RunChunk``: the shading passes' temporaries (a few arrays of
 #: this many float64) stay in cache and are reused across chunks. Measured here: 2^15
 #: beat 2^16 by about 10% in the Phong and slerp passes at 1M triangles and 512^2 (their
@@ -146,13 +150,18 @@ class _RunFields:
     dw1: np.ndarray
     dw2: np.ndarray
 
-    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Start value and step (v0, dv), each (k,), of the screen-space interpolation
         sum_k w_k c_k of per-run corner values c0, c1, c2 (k,)."""
+        return self._lerp(c0, c1, c2, step=True)
+
+    def _lerp(self, c0, c1, c2, step: bool):
         e1, e2 = c1 - c0, c2 - c0
         v0 = e1 * self.w1
         v0 += c0
         v0 += e2 * self.w2
+        if not step:
+            return v0, None
         e1 *= self.dw1                    # e1, e2 are this call's own temporaries
         e2 *= self.dw2
         e1 += e2
@@ -176,7 +185,10 @@ class RunChunk(_RunFields):
         Each pixel's column relative to its run's first column.
     index : (m,) intp or None
         Each pixel's run, relative to a; None where runs are long and ``np.repeat``
-        is used instead.
+        is used instead, or where every run is one pixel.
+    unit : bool
+        Every run is one pixel (m = k): per-run values are per-pixel values, and a pass
+        may skip everything that only matters along a run.
     """
 
     a: int
@@ -185,15 +197,28 @@ class RunChunk(_RunFields):
     hi: int
     offset: np.ndarray
     index: np.ndarray | None
+    unit: bool = False
+
+    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """As ``_RunFields.lerp``; on unit chunks the step is not computed and dv is None
+        (a one-pixel run has no step)."""
+        return self._lerp(c0, c1, c2, step=not self.unit)
 
     def repeat(self, per_run: np.ndarray) -> np.ndarray:
         """Per-run values (k,) -> per-pixel values (m,), constant along each run
-        (``np.repeat`` or a gather, as ``_spread_index`` chose)."""
+        (``np.repeat`` or a gather, as ``_spread_index`` chose; a copy on unit chunks).
+        The result is the caller's own, to update in place."""
+        if self.unit:
+            return per_run.copy()
         return _spread(per_run, self.length, self.index)
 
-    def expand(self, v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+    def expand(self, v0: np.ndarray, dv: np.ndarray | None) -> np.ndarray:
         """Per-pixel values (m,) float64 of a quantity linear along each run:
-        ``v0 + dv * offset``, with v0, dv (k,) its value at the first pixel and its step."""
+        ``v0 + dv * offset``, with v0, dv (k,) its value at the first pixel and its step.
+        On unit chunks this is ``v0`` itself (callers pass their own temporaries, as
+        ``lerp`` returns them) and dv is ignored."""
+        if self.unit:
+            return v0
         out = self.repeat(dv)
         out *= self.offset
         out += self.repeat(v0)
@@ -204,7 +229,8 @@ class RunChunk(_RunFields):
 class Runs(_RunFields):
     """The covered pixels as runs: maximal stretches of consecutive columns of one row
     drawn by one face (a triangle is convex, so a visible span is split only where
-    another face occludes part of it).
+    another face occludes part of it). Where those would average under ``_UNIT_RUNS``
+    pixels, every covered pixel is a run of its own instead (``unit``).
 
     Everything that is linear in screen space along a row is evaluated once per run
     and expanded as ``v0 + dv * offset`` (PERFORMANCE.md, "run-length gathers"), one
@@ -216,10 +242,13 @@ class Runs(_RunFields):
         Index (into the covered pixels) of each run's first pixel.
     n : int
         Number of covered pixels.
+    unit : bool
+        Every run is one pixel (R = n).
     """
 
     start: np.ndarray
     n: int
+    unit: bool = False
 
     @cached_property
     def chunks(self) -> list[RunChunk]:
@@ -235,13 +264,17 @@ class Runs(_RunFields):
             length = self.length[a:b]
             lo = int(self.start[a])
             hi = lo + int(length.sum())
-            offset = np.arange(hi - lo, dtype=np.float64)
-            index = _spread_index(length)
-            offset -= _spread((self.start[a:b] - lo).astype(np.float64), length, index)
+            unit = hi - lo == b - a
+            if unit:
+                offset, index = np.zeros(hi - lo), None
+            else:
+                offset = np.arange(hi - lo, dtype=np.float64)
+                index = _spread_index(length)
+                offset -= _spread((self.start[a:b] - lo).astype(np.float64), length, index)
             out.append(RunChunk(a=a, b=b, lo=lo, hi=hi, length=length, face=self.face[a:b],
                                 row=self.row[a:b], col=self.col[a:b], vid=self.vid[:, a:b],
                                 w1=self.w1[a:b], w2=self.w2[a:b], dw1=self.dw1[a:b], dw2=self.dw2[a:b],
-                                offset=offset, index=index))
+                                offset=offset, index=index, unit=unit))
         return out
 
     def map(self, kernel) -> np.ndarray:
@@ -393,9 +426,16 @@ class GBuffer:
             first_of_row = np.searchsorted(pixel, np.arange(height) * width)
             start[first_of_row[first_of_row < n]] = True
         first = np.flatnonzero(start)
-        length = np.diff(first, append=n)
-        rface = face[first]
-        row, col = self._divmod(pixel[first])
+        unit = n < _UNIT_RUNS * first.size
+        if unit:                                      # every pixel a run of its own
+            first = np.arange(n)
+            length = np.ones(n, dtype=np.intp)
+            rface = face
+            row, col = self.rows, self.cols
+        else:
+            length = np.diff(first, append=n)
+            rface = face[first]
+            row, col = self._divmod(pixel[first])
         ft = self.faces_t
         vid = np.empty((3, rface.size), dtype=np.intp)
         for k in range(3):
@@ -406,7 +446,7 @@ class GBuffer:
         qx = col + (0.5 - x0)
         qy = row + (0.5 - y0)
         return Runs(start=first, length=length, face=rface, row=row, col=col, vid=vid,
-                    w1=a1 * qx + b1 * qy, w2=a2 * qx + b2 * qy, dw1=a1, dw2=a2, n=n)
+                    w1=a1 * qx + b1 * qy, w2=a2 * qx + b2 * qy, dw1=a1, dw2=a2, n=n, unit=unit)
 
     @cached_property
     def weights(self) -> np.ndarray:

@@ -218,6 +218,30 @@ def test_run_chunks_give_the_same_images(monkeypatch, projection):
         np.testing.assert_allclose(chunked.modes[m].values, whole.modes[m].values, atol=1e-15, rtol=0)
 
 
+@pytest.mark.parametrize("shape,projection,eye", [("sphere", "orthographic", (1.0, 2.0, 4.0)),
+                                                  ("sphere", "perspective", (1.0, 2.0, 4.0)),
+                                                  ("sine2", "orthographic", (0.3, 4.0, 0.5))])
+def test_one_pixel_runs_give_the_same_images(monkeypatch, shape, projection, eye):
+    """Every pixel its own run (as fine meshes at low resolution get) against maximal runs:
+    the passes' unit-chunk shortcuts (no step along a run, no expansion) must not change
+    the image beyond rounding. The double sine sheet is drawn two-sided and seen from
+    this eye partly from behind, so back faces flip."""
+    import meshshade.raster as raster
+
+    req = RenderRequest(shape=shape, facets=12, size=(64, 48), modes="all", scores=False,
+                        projection=projection, light=(-1.0, 0.4, 0.6), eye=eye)
+    maximal = render(req)
+    g = maximal.gbuffer
+    assert not g.runs.unit
+    assert shape != "sine2" or 0 < int((g.face_sign[g.face] < 0).sum()) < g.pixel.size
+    monkeypatch.setattr(raster, "_UNIT_RUNS", 1e9)
+    unit = render(req)
+    runs = unit.gbuffer.runs
+    assert runs.unit and runs.face.size == runs.n and all(c.unit for c in runs.chunks)
+    for m in maximal.modes:
+        np.testing.assert_allclose(unit.modes[m].values, maximal.modes[m].values, atol=1e-13, rtol=0)
+
+
 def test_repeat_and_gather_expansions_give_identical_images(monkeypatch):
     import meshshade.raster as raster
 

@@ -130,7 +130,8 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     if sign is not None:
         per_run *= sign
     per_run = np.maximum(per_run, 0.0)
-    values = r.map(lambda c: c.repeat(per_run[c.a:c.b]))
+    # one-pixel runs: the per-run values are the per-pixel values, in the same order
+    values = per_run if r.unit else r.map(lambda c: c.repeat(per_run[c.a:c.b]))
     normal = None
     if ctx.want_normals:
         normal = fn[gbuf.face] * np.reshape(_pixel_sign(gbuf), (-1, 1))
@@ -238,7 +239,8 @@ def _phong_chunk(gbuf, ctx, c):
     vid, vnt, light = c.vid, ctx.mesh.vertex_normals_t, ctx.light
     q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
     # per run: N0 + x dN by axis, and the dot products |N0|^2, 2 N0 . dN, |dN|^2,
-    # L . N0, L . dN summed axis by axis
+    # L . N0, L . dN summed axis by axis; one-pixel runs (unit chunks) need only N0's
+    step = not c.unit
     for axis in range(3):
         corners = [vnt[axis][vid[k]] for k in range(3)]
         if q is not None:
@@ -247,28 +249,36 @@ def _phong_chunk(gbuf, ctx, c):
         n0, dn = c.lerp(*corners)
         la = light[axis]
         if axis == 0:                                # the sums start from the first axis
-            d0, dd, b2 = la * n0, la * dn, n0 * dn
-            a, cc = np.multiply(n0, n0, out=n0), np.multiply(dn, dn, out=dn)
+            d0 = la * n0
+            if step:
+                dd, b2 = la * dn, n0 * dn
+                cc = np.multiply(dn, dn, out=dn)
+            a = np.multiply(n0, n0, out=n0)
             continue
         d0 += la * n0
-        dd += la * dn
-        b2 += n0 * dn
+        if step:
+            dd += la * dn
+            b2 += n0 * dn
+            dn *= dn
+            cc += dn
         n0 *= n0
         a += n0
-        dn *= dn
-        cc += dn
-    b2 *= 2.0
     if not gbuf.all_front:
         sign = gbuf.face_sign[c.face]
         d0 *= sign
-        dd *= sign
-    values = c.expand(d0, dd)
-    # s^2 by Horner in the offset x, per pixel
-    s2 = c.repeat(cc)
-    s2 *= c.offset
-    s2 += c.repeat(b2)
-    s2 *= c.offset
-    s2 += c.repeat(a)
+        if step:
+            dd *= sign
+    if step:
+        values = c.expand(d0, dd)
+        # s^2 by Horner in the offset x, per pixel
+        b2 *= 2.0
+        s2 = c.repeat(cc)
+        s2 *= c.offset
+        s2 += c.repeat(b2)
+        s2 *= c.offset
+        s2 += c.repeat(a)
+    else:
+        values, s2 = d0, a
     threshold = _PHONG_GRAM_MIN_S2
     if gbuf.perspective:                              # compare the true s^2 = |M|^2 / Q^2
         threshold = _PHONG_GRAM_MIN_S2 * gbuf.perspective_q[c.lo:c.hi] ** 2
@@ -515,8 +525,11 @@ def _slerp_chunk(gbuf, ctx, c):
     s0 = c.col + 0.5
     s0 -= x_long
     s0 *= inv_width
-    s_last = inv_width * (length - 1)
-    s_last += s0
+    if c.unit:                              # one-pixel runs: the first pixel is the last
+        s_last = s0
+    else:
+        s_last = inv_width * (length - 1)
+        s_last += s0
     offset = c.offset
     clip = bool(s0.size) and (min(s0.min(), s_last.min()) < -_SPAN_TOLERANCE
                               or max(s0.max(), s_last.max()) > 1 + _SPAN_TOLERANCE)
@@ -530,6 +543,8 @@ def _slerp_chunk(gbuf, ctx, c):
             s = s * qs / ((1 - s) * ql + s * qs)
         s *= rep(half)
         t = s
+    elif c.unit:
+        t = np.multiply(s0, half, out=s0)
     else:                                   # s theta / 2 is linear along the run itself
         inv_width *= half
         t = rep(inv_width)
