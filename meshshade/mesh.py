@@ -86,9 +86,15 @@ class Mesh:
         return np.ascontiguousarray(self.vertex_normals.T)
 
     @cached_property
+    def vertices_t(self) -> np.ndarray:
+        """(3, V) float64, the vertex positions' components as rows (1-D gathers; shared by
+        the per-mesh tables, so a mesh of millions of vertices is transposed once)."""
+        return np.ascontiguousarray(self.vertices.T)
+
+    @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounding box (lo, hi), each (3,) float64."""
-        vt = np.ascontiguousarray(self.vertices.T)      # row reductions beat strided column ones
+        vt = self.vertices_t                            # row reductions beat strided column ones
         return vt.min(axis=1), vt.max(axis=1)
 
     @cached_property
@@ -96,14 +102,14 @@ class Mesh:
         """(F, 3) float64 unit geometric normals (zero for degenerate faces)."""
         from .normals import face_normals
 
-        return face_normals(self.vertices, self.faces)
+        return face_normals(self.vertices, self.faces, self.vertices_t, self.faces_t)
 
     @cached_property
     def closed(self) -> bool:
         """Closed, consistently wound and outward (see ``normals.is_closed``)."""
         from .normals import is_closed
 
-        return is_closed(self.vertices, self.faces)
+        return is_closed(self.vertices, self.faces, self.vertices_t, self.faces_t)
 
     @cached_property
     def edge_tables(self) -> EdgeTables:

@@ -70,14 +70,19 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     return ids
 
 
-def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def face_normals(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | None = None,
+                 faces_t: np.ndarray | None = None) -> np.ndarray:
     """Unit geometric face normals (F, 3) float64; zero for degenerate faces.
 
     The threshold for "degenerate" is relative: |e1 x e2| must exceed
     1e-14 * |e1| |e2|, so it holds at any coordinate scale.
+
+    ``vertices_t`` (3, V) float64 and ``faces_t`` (3, F) intp, contiguous, are the
+    transposed arrays when the caller has them cached (``Mesh``): on a mesh of millions
+    of faces each fresh copy costs tens of milliseconds in first-touched pages.
     """
-    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)      # (3, V): 1-D gathers
-    ft = np.ascontiguousarray(np.asarray(faces, dtype=np.intp).T)
+    v = _rows(vertices, np.float64) if vertices_t is None else vertices_t     # (3, V): 1-D gathers
+    ft = _rows(faces, np.intp) if faces_t is None else faces_t
     out = np.empty((ft.shape[1], 3))
     for lo in range(0, ft.shape[1], TABLE_BATCH):                    # bounded temporaries
         sl = slice(lo, lo + TABLE_BATCH)
@@ -180,7 +185,13 @@ def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: 
     return unit[ids], int(np.count_nonzero(used & referenced))
 
 
-def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
+def _rows(a, dtype) -> np.ndarray:
+    """(3, n) contiguous rows of an (n, 3) array."""
+    return np.ascontiguousarray(np.asarray(a, dtype=dtype).T)
+
+
+def is_closed(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | None = None,
+              faces_t: np.ndarray | None = None) -> bool:
     """True for a closed, consistently wound, outward-facing mesh.
 
     Every undirected edge must be used exactly twice, once in each direction,
@@ -194,23 +205,28 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray) -> bool:
     Parameters
     ----------
     vertices : (V, 3) float64; faces : (F, 3) int
+    vertices_t, faces_t : optional, as in ``face_normals``.
     """
-    f = np.asarray(faces, dtype=np.intp)
-    if len(f) == 0 or f.size % 2:
+    n_faces = len(faces)
+    if n_faces == 0 or 3 * n_faces % 2:
         return False
-    ft = np.ascontiguousarray(f.T)                           # (3, F): 1-D gathers
+    ft = _rows(faces, np.intp) if faces_t is None else faces_t      # (3, F): 1-D gathers
     if not _edges_pair_up(ft, len(vertices)):
         welded = weld(vertices)
         if not _edges_pair_up(welded[ft], int(welded.max()) + 1):
             return False
     # signed volume (divergence theorem), SoA, about a vertex of the mesh (any point near
-    # it keeps the terms small; the volume does not depend on the origin)
-    v = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
-    v -= v[:, f[0, 0]][:, None]
+    # it keeps the terms small; the volume does not depend on the origin), taken off each
+    # batch's corners so the vertex table is not copied
+    v = _rows(vertices, np.float64) if vertices_t is None else vertices_t
+    origin = v[:, ft[0, 0]].copy()
     volume = 0.0
-    for lo in range(0, len(f), TABLE_BATCH):                         # bounded temporaries
+    for lo in range(0, n_faces, TABLE_BATCH):                        # bounded temporaries
         sl = slice(lo, lo + TABLE_BATCH)
         p = corners_soa(v, ft, sl)
+        for corner in p:
+            for axis in range(3):
+                corner[axis] -= origin[axis]
         volume += float(dot_soa(p[0], cross_soa(p[1], p[2])).sum()) / 6
     return bool(volume > 0)
 
