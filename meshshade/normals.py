@@ -208,7 +208,7 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | 
     vertices_t, faces_t : optional, as in ``face_normals``.
     """
     n_faces = len(faces)
-    if n_faces == 0 or 3 * n_faces % 2:
+    if n_faces == 0 or n_faces % 2:                  # 3F directed edges cannot pair up
         return False
     ft = _rows(faces, np.intp) if faces_t is None else faces_t      # (3, F): 1-D gathers
     if not _edges_pair_up(ft, len(vertices)):

@@ -36,8 +36,9 @@ _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 #: are small so that the dozens of per-face, per-span and per-fragment temporaries stay
 #: in the 2 MB L2: an elementwise op here costs about 0.4 ns per float64 up to 64k
 #: elements and 0.8 ns from 128k. Measured against 2^18 faces and 2^21 fragments, the
-#: rasterizer took 0.65x the time at 1M triangles (512^2 and 2048^2), 0.75x at 360
-#: triangles and 2048^2, and 0.9x at 40k triangles.
+#: rasterizer took 0.65x the time at 1M triangles and 2048^2, about 0.8x at 1M
+#: triangles and 512^2, 0.75x at 360 triangles and 2048^2, and 0.9x at 40k triangles
+#: and 512^2 (2^14 faces was a little faster at 1M and 512^2, a little slower elsewhere).
 FACE_BATCH = 1 << 13
 #: Mean run length above which per-run values are expanded with ``np.repeat``
 #: rather than gathered per pixel (``RunChunk.repeat``).
@@ -150,7 +151,7 @@ class _RunFields:
     dw1: np.ndarray
     dw2: np.ndarray
 
-    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def lerp(self, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Start value and step (v0, dv), each (k,), of the screen-space interpolation
         sum_k w_k c_k of per-run corner values c0, c1, c2 (k,)."""
         return self._lerp(c0, c1, c2, step=True)
