@@ -440,7 +440,9 @@ class GBuffer:
         ft = self.faces_t
         vid = np.empty((3, rface.size), dtype=np.intp)
         for k in range(3):
-            ft[k].take(rface, out=vid[k])
+            # mode='clip': with out= and the default mode='raise', NumPy gathers through a
+            # buffer (about 2x slower here); the face ids are valid, so nothing is clipped
+            ft[k].take(rface, out=vid[k], mode="clip")
         # barycentric weights at the first pixel's centre from the per-face planes,
         # the same formula as ``weights_at``, relative to corner 0
         a1, b1, a2, b2, x0, y0 = self.setup.planes(rface, vid)
