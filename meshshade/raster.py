@@ -47,12 +47,15 @@ _LONG_RUNS = 8
 #: meshes at low resolution, where nearly every run is one pixel anyway): then nothing
 #: is expanded along a run, and the passes skip their along-run terms (``RunChunk.unit``).
 _UNIT_RUNS = 1.25
-#: Covered pixels per ``RunChunk``: the shading passes' temporaries (a few arrays of
-#: this many float64) stay in cache and are reused across chunks. Measured here: 2^15
-#: beat 2^16 by about 10% in the Phong and slerp passes at 1M triangles and 512^2 (their
-#: dozens of per-run temporaries fit the 2 MB L2), and 2^14 or 2^15 made no difference
-#: at 40k triangles or at 2048^2.
-RUN_CHUNK = 1 << 15
+#: Covered pixels per ``RunChunk``, and runs per chunk at most: the shading passes'
+#: temporaries (dozens of per-run and a few per-pixel float64 arrays) stay in the 2 MB L2
+#: and are reused across chunks. Where runs are short the per-run arrays fill it, so the
+#: run budget binds (fine meshes at 512^2); where they are long, the pixel budget. In one
+#: process against 2^15 pixels alone, this made slerp 0.85x to 0.95x (360 triangles at
+#: 2048^2 to 40k at 2048^2) and Phong 0.9x at 1M triangles and 512^2, nothing more than
+#: 3% slower.
+RUN_CHUNK = 1 << 16
+RUN_CHUNK_RUNS = 1 << 13
 FRAGMENT_BATCH = 1 << 17
 
 
@@ -253,11 +256,14 @@ class Runs(_RunFields):
 
     @cached_property
     def chunks(self) -> list[RunChunk]:
-        """Consecutive chunks of whole runs, about ``RUN_CHUNK`` pixels each (a longer
-        run is a chunk of its own)."""
+        """Consecutive chunks of whole runs, about ``RUN_CHUNK`` pixels and at most
+        ``RUN_CHUNK_RUNS`` runs each (a longer run is a chunk of its own)."""
         n_runs = self.start.size
-        cuts = np.searchsorted(self.start, np.arange(RUN_CHUNK, self.n, RUN_CHUNK))
-        bounds = np.unique(np.concatenate([[0], cuts, [n_runs]])).tolist()
+        bounds, a = [0], 0
+        while a < n_runs:                                   # a loop over chunks, not runs
+            b = int(np.searchsorted(self.start, self.start[a] + RUN_CHUNK))
+            a = min(max(b, a + 1), a + RUN_CHUNK_RUNS)
+            bounds.append(a)
         out = []
         for a, b in zip(bounds[:-1], bounds[1:]):
             if b <= a:

@@ -214,8 +214,14 @@ def test_run_chunks_give_the_same_images(monkeypatch, projection):
     monkeypatch.setattr(raster, "RUN_CHUNK", 97)          # many chunks of whole runs
     chunked = render(req)
     assert len(chunked.gbuffer.runs.chunks) > 10
+    monkeypatch.setattr(raster, "RUN_CHUNK", 1 << 30)     # many chunks by the run budget
+    monkeypatch.setattr(raster, "RUN_CHUNK_RUNS", 7)
+    by_runs = render(req)
+    chunks = by_runs.gbuffer.runs.chunks
+    assert len(chunks) > 10 and all(c.b - c.a <= 7 for c in chunks)
     for m in whole.modes:
         np.testing.assert_allclose(chunked.modes[m].values, whole.modes[m].values, atol=1e-15, rtol=0)
+        np.testing.assert_allclose(by_runs.modes[m].values, whole.modes[m].values, atol=1e-15, rtol=0)
 
 
 @pytest.mark.parametrize("shape,projection,eye", [("sphere", "orthographic", (1.0, 2.0, 4.0)),
