@@ -26,6 +26,11 @@ def _value(t: dict) -> str:
     return f"{v:.3f}" if (round(v, 2) <= t["limit"]) != (v <= t["limit"]) else f"{v:.2f}"
 
 
+def _ms(st: dict) -> str:
+    """Median, with min and max below it (the spread of the 7 runs)."""
+    return f"{st['median_ms']:.1f} ({st['min_ms']:.1f}–{st['max_ms']:.1f})"
+
+
 def _scene_rows(res: dict) -> list[str]:
     rows = ["| scene | ours, 4 modes (ms) | VTK, 4 renders (ms) | ratio | ours Phong (ms) | VTK Phong (ms) "
             "| ratio | pass ÷ floor: flat / Gouraud / Phong / slerp | floor (ms) | cold ÷ steady |",
@@ -34,10 +39,10 @@ def _scene_rows(res: dict) -> list[str]:
         r = sc["ratios"]
         passes = " / ".join(f"{r[f'{m}_pass_vs_floor']:.2f}" for m in ("flat", "gouraud", "phong", "slerp"))
         cold = f"{r['cold_vs_steady']:.2f}" if "cold_vs_steady" in r else "n/a"
-        rows.append(f"| {sc['scene']} @ {sc['size'][0]}² | {sc['ours_4mode']['total']['median_ms']:.1f} "
-                    f"| {sc['vtk_4renders']['median_ms']:.1f} | **{r['4mode_vs_vtk']:.2f}** "
-                    f"| {sc['ours_phong']['total']['median_ms']:.1f} | {sc['vtk_phong']['median_ms']:.1f} "
-                    f"| **{r['phong_vs_vtk']:.2f}** | {passes} | {sc['floor']['median_ms']:.1f} | {cold} |")
+        rows.append(f"| {sc['scene']} @ {sc['size'][0]}² | {_ms(sc['ours_4mode']['total'])} "
+                    f"| {_ms(sc['vtk_4renders'])} | **{r['4mode_vs_vtk']:.2f}** "
+                    f"| {_ms(sc['ours_phong']['total'])} | {_ms(sc['vtk_phong'])} "
+                    f"| **{r['phong_vs_vtk']:.2f}** | {passes} | {_ms(sc['floor'])} | {cold} |")
     return rows
 
 
@@ -68,7 +73,7 @@ def render(res: dict) -> str:
     m = res["machine"]
     fresh = [sc for sc in res["scenes"] if "peak_rss_mb" in sc.get("fresh_process", {})]
     out = [f"Measured on {res['date']}: {m['cpu']} ({m['cores']} cores), Python {m['python']}, "
-           f"NumPy {m['numpy']}, VTK {m['vtk']} (EGL), {m['platform']}. Median of {res['runs']} runs.", ""]
+           f"NumPy {m['numpy']}, VTK {m['vtk']} (EGL), {m['platform']}. Median of {res['runs']} runs, min–max in parentheses.", ""]
     out += _scene_rows(res)
     out += ["", "Our stages in the 4-mode frame (median ms; `runs` builds the G-buffer's runs and chunks):", ""]
     out += _stage_rows(res)

@@ -49,6 +49,11 @@ BIG = 2238                                             # 5 004 168 triangles: th
 SIZES = (512, 2048)
 
 
+def spread(st: dict) -> str:
+    """A timing as 'median ms (min-max)', from ``stats``."""
+    return f"{st['median_ms']:.1f} ms ({st['min_ms']:.1f}-{st['max_ms']:.1f})"
+
+
 def stats(samples) -> dict:
     a = np.asarray(samples) * 1e3
     return {"median_ms": float(np.median(a)), "min_ms": float(a.min()), "max_ms": float(a.max()), "runs": len(a)}
@@ -288,9 +293,9 @@ def main():
             if "cold_ms" in fresh:
                 r["cold_vs_steady"] = fresh["cold_ms"] / fresh["steady_ms"]
             results["scenes"].append(scene)
-            print(f"{name:>4} tris @ {size}^2: ours 4-mode {four['total']['median_ms']:8.1f} ms, "
-                  f"VTK 4 renders {vtk_four['median_ms']:8.1f} ms (ratio {r['4mode_vs_vtk']:.2f}); "
-                  f"Phong {phong['total']['median_ms']:7.1f} vs {vtk_phong['median_ms']:7.1f} ms "
+            print(f"{name:>4} tris @ {size}^2: ours 4-mode {spread(four['total'])}, "
+                  f"VTK 4 renders {spread(vtk_four)} (ratio {r['4mode_vs_vtk']:.2f}); "
+                  f"Phong {spread(phong['total'])} vs {spread(vtk_phong)} "
                   f"(ratio {r['phong_vs_vtk']:.2f}); |ours - VTK| {agree * 255:.2f}/255", flush=True)
     results["big_mesh"] = big_mesh()
     results["growth"] = growth_exponent(sphere_mesh(SCENES["40k"]), runs)
