@@ -53,7 +53,7 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     if len(v) == 0:
         return np.zeros(0, dtype=np.intp)
-    vt = np.ascontiguousarray(v.T)                   # axis reductions on rows are faster
+    vt = _rows(v, np.float64)                        # axis reductions on rows are faster
     lo, hi = vt.min(axis=1), vt.max(axis=1)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     q = np.round((v - lo) / (diag * rel_tol)).astype(np.int64)

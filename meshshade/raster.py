@@ -85,12 +85,10 @@ class _FaceSetup:
     area2: np.ndarray
     order: np.ndarray
 
-    def corners(self, face, vid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def corners(self, face) -> tuple[np.ndarray, np.ndarray]:
         """Corner coordinates x, y, each (3, k) float64, of the faces ``face`` (an index
-        array or a slice); ``vid`` (3, k), their vertex ids, when the caller has them."""
-        if vid is None:
-            ft = self.faces_t
-            vid = [ft[k][face] for k in range(3)]
+        array or a slice)."""
+        vid = [self.faces_t[k][face] for k in range(3)]
         return np.stack([self.X[v] for v in vid]), np.stack([self.Y[v] for v in vid])
 
     def planes(self, face: np.ndarray, vid: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
@@ -259,15 +257,10 @@ class Runs(_RunFields):
         """Consecutive chunks of whole runs, about ``RUN_CHUNK`` pixels and at most
         ``RUN_CHUNK_RUNS`` runs each (a longer run is a chunk of its own)."""
         n_runs = self.start.size
-        bounds, a = [0], 0
+        out, a = [], 0
         while a < n_runs:                                   # a loop over chunks, not runs
             b = int(np.searchsorted(self.start, self.start[a] + RUN_CHUNK))
-            a = min(max(b, a + 1), a + RUN_CHUNK_RUNS)
-            bounds.append(a)
-        out = []
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            if b <= a:
-                continue
+            b = min(max(b, a + 1), a + RUN_CHUNK_RUNS)
             length = self.length[a:b]
             lo = int(self.start[a])
             hi = lo + int(length.sum())
@@ -282,6 +275,7 @@ class Runs(_RunFields):
                                 row=self.row[a:b], col=self.col[a:b], vid=self.vid[:, a:b],
                                 w1=self.w1[a:b], w2=self.w2[a:b], dw1=self.dw1[a:b], dw2=self.dw2[a:b],
                                 offset=offset, index=index, unit=unit))
+            a = b
         return out
 
     def map(self, kernel) -> np.ndarray:

@@ -33,6 +33,8 @@ the two paths to each other.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ..kernels import angle_between_soa, dot_soa, inverse_or_zero, normalize, select_int, sin_cos, slerp, tan_terms
@@ -72,8 +74,6 @@ def _finish_fast(name, gbuf, ctx, values, hard, vector_path, fallback_key):
     np.maximum(values, 0.0, out=values)
     normal, spent = None, 0.0
     if ctx.want_normals:
-        import time
-
         t0 = time.perf_counter()
         normal, used = vector_path(gbuf, ctx)
         fallbacks = int(used.sum())
