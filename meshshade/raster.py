@@ -85,11 +85,12 @@ class _FaceSetup:
     area2: np.ndarray
     order: np.ndarray
 
-    def corners(self, face) -> tuple[np.ndarray, np.ndarray]:
-        """Corner coordinates x, y, each (3, k) float64, of the faces ``face`` (an index
-        array or a slice)."""
+    def corners(self, face) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Corner coordinates x, y of the faces ``face`` (an index array or a slice): two
+        lists of three (k,) float64 arrays, one per corner (1-D arrays: selecting faces
+        from them later is a 1-D gather, and no (3, k) stack is copied)."""
         vid = [self.faces_t[k][face] for k in range(3)]
-        return np.stack([self.X[v] for v in vid]), np.stack([self.Y[v] for v in vid])
+        return [self.X[v] for v in vid], [self.Y[v] for v in vid]
 
     def planes(self, face: np.ndarray, vid: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
         """Barycentric planes of the faces ``face`` (k,): (a1, b1, a2, b2, x0, y0), each
@@ -567,28 +568,55 @@ def _face_setup(xy, faces_t) -> _FaceSetup:
                       np.empty(faces_t.shape[1]), np.zeros((3, faces_t.shape[1]), dtype=np.int8))
 
 
-def _area2(x, y):
-    """Doubled signed area (k,) of triangles with corners x, y (3, k), relative to corner 0
-    (NUMERICS.md: float64 set-up relative to one vertex); < 0 for front faces on the raster."""
-    return (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
+def _area2(x, y, out=None):
+    """Doubled signed area (k,) of triangles with corners x, y (three (k,) arrays each),
+    relative to corner 0 (NUMERICS.md: float64 set-up relative to one vertex); < 0 for
+    front faces on the raster. Written into ``out`` when given."""
+    a = x[1] - x[0]
+    a *= y[2] - y[0]
+    b = x[2] - x[0]
+    b *= y[1] - y[0]
+    return np.subtract(a, b, out=out)
+
+
+def _first_row_at_or_below(y, height):
+    """The first row (k,) float64 whose centre j + 1/2 is at or below raster y, clipped
+    to [0, height]: ceil(y - 1/2), computed in place on ``y`` (a temporary)."""
+    y -= 0.5
+    np.ceil(y, out=y)
+    return np.clip(y, 0, height, out=y)
 
 
 def _sort3(y, x):
     """Sort three (y, x) corner columns by y with a stable 3-element network; also returns
-    the corner slots (0, 1, 2) in sorted order, as int8 (for the passes that need them)."""
-    (ya, yb, yc), (xa, xb, xc) = y, x
+    the corner slots (0, 1, 2) in sorted order, as int8 (for the passes that need them).
+
+    Branch-free: y by ``np.minimum``/``np.maximum`` and x and the slots by an integer
+    select on their bit patterns (``_swap_bits``), both exact. ``np.where`` on these
+    masks cost 4x as much on a mesh whose corner order has no pattern (a scan, say),
+    and 1.15x on a UV sphere's regular one.
+    """
+    (ya, yb, yc) = y
+    xa, xb, xc = (v.view(np.int64) for v in x)
     sa = np.zeros(ya.shape, dtype=np.int8)
     sb, sc = sa + 1, sa + 2
-    s = ya > yb
-    ya, yb, xa, xb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, xb, xa), np.where(s, xa, xb)
-    sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
-    s = yb > yc
-    yb, yc, xb, xc = np.where(s, yc, yb), np.where(s, yb, yc), np.where(s, xc, xb), np.where(s, xb, xc)
-    sb, sc = np.where(s, sc, sb), np.where(s, sb, sc)
-    s = ya > yb
-    ya, yb, xa, xb = np.where(s, yb, ya), np.where(s, ya, yb), np.where(s, xb, xa), np.where(s, xa, xb)
-    sa, sb = np.where(s, sb, sa), np.where(s, sa, sb)
-    return (ya, yb, yc), (xa, xb, xc), (sa, sb, sc)
+    for i, j in ((0, 1), (1, 2), (0, 1)):
+        ys, xs, ss = [ya, yb, yc], [xa, xb, xc], [sa, sb, sc]
+        s = (ys[i] > ys[j]).view(np.int8)                   # 0/1; equal keys keep their order
+        ys[i], ys[j] = np.minimum(ys[i], ys[j]), np.maximum(ys[i], ys[j])
+        xs[i], xs[j] = _swap_bits(s.astype(np.int64), xs[i], xs[j])
+        ss[i], ss[j] = _swap_bits(s, ss[i], ss[j])
+        (ya, yb, yc), (xa, xb, xc), (sa, sb, sc) = ys, xs, ss
+    return (ya, yb, yc), tuple(v.view(np.float64) for v in (xa, xb, xc)), (sa, sb, sc)
+
+
+def _swap_bits(s, a, b):
+    """(b, a) where s is 1 and (a, b) where it is 0, for integer arrays a, b and s in
+    {0, 1}: exact in wrapping integer arithmetic, so float64 arrays viewed as int64 come
+    back bit for bit."""
+    d = b - a
+    d *= s
+    return a + d, b - d
 
 
 def _edge_table(T, M, B):
@@ -643,31 +671,33 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
     for start in range(0, len(faces), FACE_BATCH):
         stop = min(start + FACE_BATCH, len(faces))
         x, y = setup.corners(slice(start, stop))
-        area2 = setup.area2[start:stop]
-        area2[:] = _area2(x, y)
-        d = np.stack([depth01[faces_t[k, start:stop]] for k in range(3)])
-        finite = np.isfinite(area2) & np.all(np.isfinite(d), axis=0)
+        area2 = _area2(x, y, out=setup.area2[start:stop])
+        d = [depth01[faces_t[k, start:stop]] for k in range(3)]
+        finite = np.isfinite(area2)
+        for dk in d:
+            finite &= np.isfinite(dk)
         degenerate = ~finite | (area2 == 0)
         keep = ~degenerate
         if cull_back:
             culled = keep & (area2 > 0)          # front-facing is area2 < 0 on the y-down raster
-            n_cull += int(culled.sum())
+            n_cull += int(np.count_nonzero(culled))
             keep &= ~culled
-        n_deg += int(degenerate.sum())
+        n_deg += int(np.count_nonzero(degenerate))
         # rows whose centres lie in [y_min, y_max): drop faces that cover no row first
         with np.errstate(invalid="ignore"):
-            j0 = np.clip(np.ceil(np.minimum(np.minimum(y[0], y[1]), y[2]) - 0.5), 0, height)
-            j1 = np.clip(np.ceil(np.maximum(np.maximum(y[0], y[1]), y[2]) - 0.5), 0, height)
+            j0, j1 = (_first_row_at_or_below(extreme(extreme(y[0], y[1]), y[2]), height)
+                      for extreme in (np.minimum, np.maximum))
         keep &= j1 > j0
         fid = np.flatnonzero(keep)
         if fid.size == 0:
             continue
-        x, y, d = x[:, fid], y[:, fid], d[:, fid]
+        x, y, d = ([c[fid] for c in t] for t in (x, y, d))
         j0, j1 = j0[fid].astype(np.intp), j1[fid].astype(np.intp)
         # sort corners by y: T (top), M (middle), B (bottom)
         (yT, yM, yB), (xT, xM, xB), slots = _sort3(y, x)
+        gid = fid + start                        # face ids
         for k in range(3):
-            setup.order[k, start + fid] = slots[k]
+            setup.order[k, gid] = slots[k]
         # is M right of the long edge T->B? then the long edge bounds spans on the left
         long_left = _edge(xT, yT, xB, yB, xM, yM) > 0
         # depth plane, relative to vertex 0
@@ -742,7 +772,7 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         n_frags += n_total
         if n_total == 0:
             continue
-        s_face = (fid + start)[s_tri]
+        s_face = gid[s_tri]
         # depth at each span's first pixel centre, relative to vertex 0:
         # d0 + gx (x - x0) + gy (y - y0)
         s_gx = gx[s_tri]

@@ -221,3 +221,24 @@ def test_repeat_and_gather_expansions_agree(long_runs, monkeypatch):
     np.testing.assert_array_equal(g.face_id, slow_rasterize(xy, depth, faces, w, h))
     np.testing.assert_array_equal(g.interpolate(z), want)
     assert all((c.index is None) == (long_runs == 1) for c in g.runs.chunks)
+
+
+def test_corner_sort_matches_a_stable_argsort_bit_for_bit():
+    """The branch-free corner sort against NumPy's stable argsort, on keys with many ties
+    (including -0.0 against +0.0), x values that are not finite-friendly to arithmetic
+    selects (huge, tiny, negative zero, NaN payloads) and random corner orders."""
+    from meshshade.raster import _sort3
+
+    rng = np.random.default_rng(7)
+    k = 5000
+    y = rng.integers(-2, 3, size=(3, k)).astype(np.float64)       # few values: many ties
+    y[y == 0] = np.where(rng.random(int((y == 0).sum())) < 0.5, -0.0, 0.0)
+    x = rng.normal(size=(3, k)) * 10.0 ** rng.integers(-300, 300, size=(3, k))
+    x[:, :50] = -0.0
+    x[:, 50:60] = np.nan
+    ys, xs, slots = _sort3(list(y), list(x))
+    order = np.argsort(y, axis=0, kind="stable")
+    assert np.array_equal(np.stack(slots), order)
+    # values compared as bit patterns: the select must not round, and -0.0 / NaN survive
+    assert np.array_equal(np.stack(xs).view(np.int64), np.take_along_axis(x, order, 0).view(np.int64))
+    assert np.array_equal(np.stack(ys), np.take_along_axis(y, order, 0))   # -0.0 == 0.0 here
