@@ -334,3 +334,66 @@ def test_spherical_mode_scores_like_slerp_on_the_sphere():
     r = render(RenderRequest(shape="sphere", facets=16, size=(128, 128), modes=("slerp", "spherical")))
     assert abs(r.scores["spherical"].psnr_surface - r.scores["slerp"].psnr_surface) < 0.5
     assert np.all(np.isfinite(r.modes["spherical"].image))
+
+
+def _ld_slerp(p, r, t):
+    """slerp of unit vectors in long double (80-bit on x86-64), by Kahan's angle."""
+    d, s = np.sqrt(np.sum((p - r) ** 2)), np.sqrt(np.sum((p + r) ** 2))
+    th = 2 * np.arctan2(d, s)
+    q = p if th == 0 else (np.sin((1 - t) * th) * p + np.sin(t * th) * r) / np.sin(th)
+    return q / np.sqrt(np.sum(q * q))
+
+
+def _ld_scanline_slerp(xy, n, px, py):
+    """An independent scanline slerp at one pixel centre, in long double: along the long edge
+    T->B and the short edge the row crosses, then along the span (the article's walk)."""
+    ld = np.longdouble
+    xy, n = xy.astype(ld), n.astype(ld)
+    T, M, B = np.argsort(xy[:, 1], kind="stable")
+    A, C = (T, M) if py < xy[M, 1] else (M, B)
+    u = (ld(py) - xy[T, 1]) / (xy[B, 1] - xy[T, 1])
+    v = (ld(py) - xy[A, 1]) / (xy[C, 1] - xy[A, 1])
+    xl = xy[T, 0] + u * (xy[B, 0] - xy[T, 0])
+    xs = xy[A, 0] + v * (xy[C, 0] - xy[A, 0])
+    return _ld_slerp(_ld_slerp(n[T], n[B], u), _ld_slerp(n[A], n[C], v), (ld(px) - xl) / (xs - xl))
+
+
+@pytest.mark.parametrize("delta", [0.5, 0.25, 0.1, 1e-2, 1e-3, 2e-4, 1.01e-4])
+def test_slerp_near_antiparallel_normals_matches_a_long_double_walk(delta):
+    """Vertex normals pi - delta apart (a fuzzing find: the Gram form of the span angle squares
+    the edge slerp's coefficients, of size 1 / delta, and lost 1.5e-10 at delta = 1e-3 while
+    such edges stayed on the fast path). Against an 80-bit scanline walk the error may grow
+    like 1e-16 / delta (the slerp's own conditioning there), and fast and explicit agree."""
+    from meshshade.camera import Camera
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import shade_mesh
+
+    w = h = 16
+    cam = Camera("orthographic", eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0), size=(w, h),
+                 height=float(h), near=0.0, far=10.0)
+    xy = np.array([[1.0, 1.0], [4.0, 15.0], [15.0, 3.0]])          # raster corners
+    verts = np.column_stack([xy[:, 0] - w / 2, h / 2 - xy[:, 1], np.zeros(3)])
+    light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    n0, theta = np.array([0.0, 0.6, 0.8]), np.pi - delta
+    n1 = np.cos(theta) * n0 + np.sin(theta) * np.array([1.0, 0.0, 0.0])
+    mesh = Mesh(verts, np.array([[0, 1, 2]]), np.stack([n0, n1, [0.0, 0.0, 1.0]]))
+    out = shade_mesh(mesh, cam, light, ("slerp",), may_cull=False, want_normals=True)
+    g, res = out.gbuffer, out.modes["slerp"]
+    assert g.pixel.size > 50
+    np.testing.assert_allclose(res.values, np.maximum(res.normal @ light, 0), atol=1e-12, rtol=0)
+    ref = [max(0.0, float(_ld_scanline_slerp(xy, mesh.vertex_normals, c + 0.5, r + 0.5).astype(float) @ light))
+           for r, c in zip(g.rows, g.cols)]
+    np.testing.assert_allclose(res.values, ref, atol=1e-14 + 5e-16 / delta, rtol=0)
+
+
+@pytest.mark.parametrize("amplitude", [5.0, 50.0])
+def test_slerp_on_a_steep_sine_sheet_equals_the_explicit_normals(amplitude):
+    """Two facets per period of a steep sine sheet: vertex normals 172.7 and 179.3 degrees
+    apart on every facet, through the public API."""
+    r = render(RenderRequest(shape="sine", facets=2, params={"amplitude": amplitude}, size=(116, 116),
+                             modes=("slerp",), scores=False, buffers=True, light=(-1.0, 0.4, 0.6),
+                             eye=(1.0, 2.0, 4.0)))
+    res = r.modes["slerp"]
+    assert res.values.size > 0 and r.shaded_mesh.edge_tables.max_angle > np.pi - 0.25
+    np.testing.assert_allclose(res.values, np.maximum(res.normal @ np.array(r.request.light), 0),
+                               atol=1e-12, rtol=0)

@@ -23,8 +23,9 @@ N . L, and N . L is *linear* in the interpolated normal:
   per-mesh versine tables (``Mesh.edge_tables``), so no normal is gathered. The edge
   slerps are constant along a span, so they are evaluated once per visible
   span (a run of pixels of one face on one row); only the span slerp is per
-  pixel. Nearly antiparallel ends, and spans wider than pi - 0.25, take the
-  explicit vector path.
+  pixel. Spans whose edge or span angle is wider than pi - 0.25 take the
+  explicit vector path (near pi the edge slerp's coefficients grow like
+  1 / (pi - theta), and the Gram form squares them).
 
 The explicit vector paths (``phong_normal``, ``slerp_normals``) compute the
 per-pixel normals when a metric or output asks for them, and the tests hold
@@ -51,10 +52,6 @@ PHONG_MIN_LENGTH = 1e-8
 #: Below this squared length the run-quadratic form of |lerp|^2 loses more than
 #: ~1e-14 relative accuracy, so those pixels use the explicit vector path.
 _PHONG_GRAM_MIN_S2 = 1e-2
-
-#: Edge or span normals closer to antiparallel than this (pi - theta) take the
-#: explicit vector path, with its face-normal arc fallback.
-_SLERP_FAST_MAX_ANGLE = np.pi - 1e-4
 
 
 def _finish(name, gbuf, values, normal=None, **diagnostics):
@@ -399,9 +396,12 @@ def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     return c0, c1
 
 
-#: Span angles above this take the explicit vector path: near pi the Gram form's |P + R|^2
-#: (~ (pi - theta)^2, from terms of size 4) has an absolute error of a few ulp, which moves
-#: the slerp by ~1e-16 / (pi - theta)^3; at pi - 0.25 that is under 1e-14.
+#: Span and edge angles above this take the explicit vector path. Near pi the Gram form's
+#: |P + R|^2 (~ (pi - theta)^2, from terms of size 4) has an absolute error of a few ulp,
+#: which moves the slerp by ~1e-16 / (pi - theta)^3; and an edge this wide gives its edge
+#: slerp coefficients of size ~1 / (pi - theta), whose squares the Gram form sums, so
+#: |P - R|^2 loses ~1e-16 / (pi - theta)^2 (1.5e-10 at pi - 1e-3, found by fuzzing against
+#: an 80-bit reference). At pi - 0.25 both are under 1e-14.
 _SLERP_GRAM_MAX_ANGLE = np.pi - 0.25
 
 #: Bounds of |P - R|^2 for the span angle (see ``_slerp_chunk``): the floor keeps the
@@ -514,9 +514,9 @@ def _slerp_chunk(gbuf, ctx, c):
     cos_s += 1.0
     inv_width = inverse_or_zero(x_short - x_long)
     hard_run = half > 0.5 * _SLERP_GRAM_MAX_ANGLE
-    if tables.max_angle > _SLERP_FAST_MAX_ANGLE:              # the mesh has such edges
-        hard_run |= th_long > _SLERP_FAST_MAX_ANGLE
-        hard_run |= th_short > _SLERP_FAST_MAX_ANGLE
+    if tables.max_angle > _SLERP_GRAM_MAX_ANGLE:              # the mesh has such edges
+        hard_run |= th_long > _SLERP_GRAM_MAX_ANGLE
+        hard_run |= th_short > _SLERP_GRAM_MAX_ANGLE
     # ---- per pixel, only the span slerp. s = s0 + x ds along the span; with
     # t = tan(s theta / 2) and r = 1 / (1 + t^2): sin(s theta) = 2 t r, cos(s theta) = 2 r - 1,
     # so I = c0 I_long + c1 I_short = 2 r (I_long + t K) - I_long, K = (I_short - cos theta
