@@ -19,7 +19,7 @@ values and neither double-cover nor leave a crack.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -58,6 +58,15 @@ RUN_CHUNK = 1 << 16
 RUN_CHUNK_RUNS = 1 << 13
 FRAGMENT_BATCH = 1 << 17
 
+#: A face is *thin* when the sum of its squared edge lengths exceeds this times its doubled
+#: area: its barycentric planes then amplify rounding by more than ~1e3 (1 / sin of its
+#: smallest angle, or its aspect ratio), so plane weights at its own pixel centres can
+#: leave [0, 1] by more than ~1e-13. A world-collinear triangle projects to a doubled area
+#: of ~1e-14 px^2 and is drawn; its weights come out as -0.1 or 1.1. The run-based passes
+#: send the pixels of thin faces to the per-pixel path, whose weights are clamped and
+#: renormalised (``GBuffer.weights_at``): found by fuzzing the fast paths against it.
+THIN_FACE = 2e3
+
 
 @dataclass(frozen=True)
 class RasterStats:
@@ -77,13 +86,15 @@ class _FaceSetup:
     (3, F) int8, the corner slots sorted by raster y (top, middle, bottom; set for the
     faces that reach the span stage, so for every face that can win a pixel). The last
     two are filled batch by batch as the rasterizer sets the faces up, so no (3, F)
-    coordinate table is kept."""
+    coordinate table is kept. ``thin`` collects, batch by batch, the ids of the faces
+    that can win a pixel and are thin (see ``THIN_FACE``)."""
 
     X: np.ndarray
     Y: np.ndarray
     faces_t: np.ndarray
     area2: np.ndarray
     order: np.ndarray
+    thin: list = field(default_factory=list)
 
     def corners(self, face) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Corner coordinates x, y of the faces ``face`` (an index array or a slice): two
@@ -327,6 +338,9 @@ class GBuffer:
 
     Lazy attributes
     ---------------
+    thin_pixels : (k,) intp
+        The covered pixels drawn by thin faces (``THIN_FACE``), which the run-based
+        passes recompute per pixel with the clamped ``weights_at``.
     runs : Runs
         The covered pixels grouped into runs of one face on one row.
     weights : (3, n) float64
@@ -456,6 +470,22 @@ class GBuffer:
     def weights(self) -> np.ndarray:
         return self.weights_at(None)
 
+    @property
+    def thin_pixels(self) -> np.ndarray:
+        return self._thin[0]
+
+    @cached_property
+    def _thin(self) -> tuple[np.ndarray, np.ndarray]:
+        """The covered pixels (k,) intp drawn by thin faces, and the run (k,) intp of each."""
+        if not self.setup.thin:                      # the common case: no thin face drawn
+            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        thin = np.zeros(self.faces_t.shape[1], dtype=bool)
+        for ids in self.setup.thin:
+            thin[ids] = True
+        runs = self.runs
+        which = np.flatnonzero(thin[runs.face])      # per run: fewer than pixels
+        return runs.pixels_of(which), np.repeat(which, runs.length[which])
+
     def weights_at(self, idx: np.ndarray | None) -> np.ndarray:
         """Interpolation weights (3, k) float64 of the covered pixels ``idx`` (all when None).
 
@@ -463,8 +493,10 @@ class GBuffer:
         and renormalised (NUMERICS.md), then made perspective-correct for a
         perspective camera.
         """
-        sel = slice(None) if idx is None else idx
-        face, rows, cols = self.face[sel], self.rows[sel], self.cols[sel]
+        if idx is None:
+            face, rows, cols = self.face, self.rows, self.cols
+        else:                                   # a few pixels: no (n,) rows and columns
+            face, (rows, cols) = self.face[idx], self._divmod(self.pixel[idx])
         n_faces = self.faces_t.shape[1]
         if n_faces <= face.size:        # fewer faces than pixels: set up per face, gather per pixel
             a1, b1, a2, b2, x0, y0 = (p[face] for p in self.setup.planes(np.arange(n_faces)))
@@ -504,8 +536,10 @@ class GBuffer:
 
         Screen-linear along every run, so set up once per run and expanded; in
         perspective, value / z and 1 / z are screen-linear and divided per pixel
-        (Heckbert & Moreton 1991).
+        (Heckbert & Moreton 1991). The pixels of thin faces (``THIN_FACE``) are
+        interpolated per pixel with the clamped, renormalised ``weights_at`` instead.
         """
+        corner = c0, c1, c2
         if self.perspective:
             q = self.inv_w
             vid = self.runs.vid
@@ -513,6 +547,10 @@ class GBuffer:
         out = self.runs.map(lambda c: c.expand(*c.lerp(c0[c.a:c.b], c1[c.a:c.b], c2[c.a:c.b])))
         if self.perspective:
             out /= self.perspective_q
+        thin, run = self._thin
+        if thin.size:                                 # per pixel, with the clamped weights
+            w = self.weights_at(thin)
+            out[thin] = w[0] * corner[0][run] + w[1] * corner[1][run] + w[2] * corner[2][run]
         return out
 
     def interpolate(self, values: np.ndarray) -> np.ndarray:
@@ -714,8 +752,15 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         # ---- the three edges of every face, so that spans gather their bounding edges
         # from one 3f-sized table instead of choosing each field per span
         edges = _edge_table((xT, yT), (xM, yM), (xB, yB))
-        # ---- spans: one per (triangle, row)
         n_f = len(fid)
+        # thin faces (THIN_FACE): the sum of the squared edge lengths against |area2|
+        sq = edges[2] * edges[2]
+        sq += edges[3] * edges[3]
+        sq = sq[:n_f] + sq[n_f:2 * n_f] + sq[2 * n_f:]
+        thin = sq > THIN_FACE * np.abs(den)
+        if thin.any():
+            setup.thin.append(gid[thin])
+        # ---- spans: one per (triangle, row)
         s_tri = np.repeat(np.arange(n_f), rows)
         first = np.cumsum(rows) - rows
         s_row = np.repeat(j0 - first, rows)

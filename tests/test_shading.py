@@ -397,3 +397,77 @@ def test_slerp_on_a_steep_sine_sheet_equals_the_explicit_normals(amplitude):
     assert res.values.size > 0 and r.shaded_mesh.edge_tables.max_angle > np.pi - 0.25
     np.testing.assert_allclose(res.values, np.maximum(res.normal @ np.array(r.request.light), 0),
                                atol=1e-12, rtol=0)
+
+
+def test_thin_faces_shade_with_clamped_weights_on_every_path():
+    """A triangle collinear in world space projects to a doubled area of ~1e-14 px^2 and is
+    drawn (a fuzzing find): its plane weights at its own pixels came out as -0.125, and the
+    run-based Gouraud and Phong passes extrapolated them while the explicit forms clamp.
+    Thin faces now go per pixel, so the fast passes equal the clamped weights' sums."""
+    from meshshade.camera import Camera
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import shade_mesh
+    from meshshade.shading.modes import gouraud_clipped, gouraud_signed
+
+    w, h = 22, 60
+    cam = Camera("orthographic", eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0), size=(w, h),
+                 height=float(h), near=0.0, far=10.0)
+    # (4, -25), (11, -18), (7.5, -21.5): exactly on the line y = x - 29, with a sound face
+    # beside it so that the frame has ordinary runs too
+    verts = np.array([[4.0, -25.0, -0.066], [11.0, -18.0, -0.862], [7.5, -21.5, 1.417],
+                      [-9.0, -20.0, 0.0], [-2.0, 20.0, 0.0], [-9.0, 20.0, 0.0]])
+    normals = np.array([[0.8146897965919431, -0.2960742853340004, 0.4986186447506143],
+                        [-0.8146897965919431, 0.2960742853340004, -0.4986186447506143],
+                        [-0.5641302074648781, 0.807167260737367, -0.17389112173819846],
+                        [0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 0.6, 0.8]])
+    light = np.array([-0.8060543365187094, -0.5297161118864475, -0.26396448129869216])
+    mesh = Mesh(verts, np.array([[0, 1, 2], [3, 4, 5]]), normals)
+    out = shade_mesh(mesh, cam, light, ("gouraud", "gouraud-signed", "phong"), may_cull=False, want_normals=True)
+    g = out.gbuffer
+    thin = g.face[g.thin_pixels]
+    assert thin.size > 0 and np.all(thin == 0)          # the sliver is thin, the sound face is not
+    assert g.stats.faces_degenerate == 0 and np.any(g.face == 1)
+    corner = (normals @ light)[g.corners] * g.face_sign[g.face]
+    w8 = g.weights
+    assert w8.min() >= 0.0
+    for m, ref in (("gouraud", gouraud_clipped(corner, w8)), ("gouraud-signed", gouraud_signed(corner, w8)),
+                   ("phong", np.maximum(out.modes["phong"].normal @ light, 0))):
+        np.testing.assert_allclose(out.modes[m].values, ref, atol=1e-12, rtol=0, err_msg=m)
+
+
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_per_pixel_path_of_thin_faces_equals_the_explicit_forms(projection, monkeypatch):
+    """With every face counted as thin, every pixel takes the thin-face path (per pixel, in
+    ``GBuffer.interpolate_runs`` and Phong's hard pixels), in both projections."""
+    import meshshade.raster as raster
+
+    monkeypatch.setattr(raster, "THIN_FACE", 0.0)
+    r = render(RenderRequest(shape="sphere", facets=10, size=(40, 56), modes=("gouraud", "gouraud-signed", "phong"),
+                             projection=projection, light=(-1.0, 0.4, 0.6), eye=(1.0, 2.0, 4.0), scores=False,
+                             buffers=True))
+    g, light = r.gbuffer, np.array(r.request.light)
+    assert g.thin_pixels.size == g.pixel.size
+    corner = (np.asarray(r.mesh.vertex_normals) @ light)[g.corners] * g.face_sign[g.face]
+    np.testing.assert_allclose(r.modes["gouraud"].values, np.einsum("kn,kn->n", g.weights, np.maximum(corner, 0)),
+                               atol=1e-14, rtol=0)
+    np.testing.assert_allclose(r.modes["gouraud-signed"].values,
+                               np.maximum(np.einsum("kn,kn->n", g.weights, corner), 0), atol=1e-14, rtol=0)
+    np.testing.assert_allclose(r.modes["phong"].values, np.maximum(r.modes["phong"].normal @ light, 0),
+                               atol=1e-14, rtol=0)
+
+
+def test_thin_faces_of_a_sphere_are_few():
+    """The thin-face path is per pixel: on a UV sphere only faces seen edge-on at the
+    silhouette are thin, and they draw a handful of pixels."""
+    from meshshade.camera import frame_camera
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import shade_mesh
+    from assets_gen import Sphere
+
+    m = Sphere(1.0).tessellate(202)
+    mesh = Mesh(np.asarray(m.vertices), np.asarray(m.faces), np.asarray(m.vertex_normals))
+    g = shade_mesh(mesh, frame_camera(np.zeros(3), 1.0, (256, 256)), (0.3, 0.4, 0.866), ("gouraud",)).gbuffer
+    thin = np.concatenate(g.setup.thin)
+    # edge-on: the view direction (+z toward the viewer) nearly in the face's plane
+    assert np.abs(mesh.face_normals[thin, 2]).max() < 0.05
+    assert g.thin_pixels.size < 1e-3 * g.pixel.size

@@ -297,12 +297,16 @@ def shade_phong(gbuf, ctx) -> ModeResult:
     offset in the run), so per pixel N . L = D0 + x dD and s^2 = a + x (2b + c x)
     with a = |N0|^2, b = N0 . dN, c = |dN|^2, all set up once per run. In
     perspective, sum_k w_k N_k / z_k is screen-linear and has the same direction.
-    Pixels with s < 0.1 (where s^2 would lose digits) use the explicit lerp. Where
+    Pixels with s < 0.1 (where s^2 would lose digits), and pixels of thin faces
+    (``meshshade.raster.THIN_FACE``, whose plane weights are ill-conditioned), use the
+    explicit lerp with the clamped weights. Where
     the lerped normal is shorter than ``PHONG_MIN_LENGTH`` (exactly antiparallel
     vertex normals), the face normal is used; the count is in
     ``diagnostics["short_normal_fallback"]``.
     """
     values, hard = _by_chunks(gbuf, ctx, _phong_chunk)
+    if gbuf.thin_pixels.size:              # thin faces: per pixel, with the clamped weights
+        hard = np.union1d(hard, gbuf.thin_pixels)
     return _finish_fast("phong", gbuf, ctx, values, hard, _phong_vector, "short_normal_fallback")
 
 
