@@ -829,16 +829,21 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         dy0 *= gy[s_tri]
         s_d0 += dy0
         s_pix0 = s_row * width + i0
-        cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
-        bounds = np.unique(np.concatenate([[0], cut, [len(cols)]]))
+        bounds = [0, len(cols)]
+        if n_total > FRAGMENT_BATCH:
+            cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
+            bounds = np.unique(np.concatenate([[0], cut, [len(cols)]])).tolist()
         for a, b in zip(bounds[:-1], bounds[1:]):
             c = cols[a:b]
-            k = int(c.sum())
+            before = int(ends[a - 1]) if a else 0
+            k = int(ends[b - 1]) - before
             if k == 0:
                 continue
             # fragment j of span i sits at offset j - first[i]; repeat per-span
             # values once each instead of gathering per fragment (PERFORMANCE.md)
-            first = np.cumsum(c) - c
+            first = ends[a:b] - c
+            if before:
+                first -= before
             span = _spread_index(c)
 
             def spread(v):
