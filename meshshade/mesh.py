@@ -99,17 +99,22 @@ class Mesh:
 
     @cached_property
     def face_normals(self) -> np.ndarray:
-        """(F, 3) float64 unit geometric normals (zero for degenerate faces)."""
-        from .normals import face_normals
+        """(F, 3) float64 unit geometric normals (zero for degenerate faces). The signed
+        volume comes from the same cross products and is kept for ``closed``."""
+        from .normals import face_normals_and_volume
 
-        return face_normals(self.vertices, self.faces, self.vertices_t, self.faces_t)
+        normals, self.__dict__["_signed_volume"] = face_normals_and_volume(
+            self.vertices, self.faces, self.vertices_t, self.faces_t)
+        return normals
 
     @cached_property
     def closed(self) -> bool:
-        """Closed, consistently wound and outward (see ``normals.is_closed``)."""
+        """Closed, consistently wound and outward (see ``normals.is_closed``); reuses the
+        signed volume if the face normals were built first."""
         from .normals import is_closed
 
-        return is_closed(self.vertices, self.faces, self.vertices_t, self.faces_t)
+        return is_closed(self.vertices, self.faces, self.vertices_t, self.faces_t,
+                         volume=self.__dict__.get("_signed_volume"))
 
     @cached_property
     def edge_tables(self) -> EdgeTables:

@@ -83,22 +83,41 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray
     transposed arrays when the caller has them cached (``Mesh``): on a mesh of millions
     of faces each fresh copy costs tens of milliseconds in first-touched pages.
     """
+    return _face_normals(vertices, faces, vertices_t, faces_t, False)[0]
+
+
+def face_normals_and_volume(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | None = None,
+                            faces_t: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """``face_normals`` and the mesh's signed volume (float; > 0 for a closed outward mesh)
+    from the same cross products, in one pass: sum (p0 - o) . ((p1 - p0) x (p2 - p0)) / 6
+    (divergence theorem) about a vertex o of the mesh, which keeps the terms small. For
+    ``is_closed``, which then skips its own volume pass."""
+    return _face_normals(vertices, faces, vertices_t, faces_t, True)
+
+
+def _face_normals(vertices, faces, vertices_t, faces_t, with_volume: bool):
     v = _rows(vertices, np.float64) if vertices_t is None else vertices_t     # (3, V): 1-D gathers
     ft = _rows(faces, np.intp) if faces_t is None else faces_t
     out = np.empty((ft.shape[1], 3))
+    volume = 0.0
+    origin = v[:, ft[0, 0]].copy() if with_volume and ft.shape[1] else None
     for lo in range(0, ft.shape[1], TABLE_BATCH):                    # bounded temporaries
         sl = slice(lo, lo + TABLE_BATCH)
         p = corners_soa(v, ft, sl)
         e1 = [p[1][a] - p[0][a] for a in range(3)]
         e2 = [p[2][a] - p[0][a] for a in range(3)]
         n = cross_soa(e1, e2)
+        if with_volume:
+            for a in range(3):
+                p[0][a] -= origin[a]
+            volume += float(dot_soa(p[0], n).sum()) / 6
         length = np.sqrt(dot_soa(n, n))
         scale = np.sqrt(dot_soa(e1, e1) * dot_soa(e2, e2))
         good = length > 1e-14 * scale
         inv = np.divide(1.0, length, out=np.zeros_like(length), where=good)
         for a in range(3):
             out[sl, a] = n[a] * inv
-    return out
+    return out, (volume if with_volume else None)
 
 
 def corner_weights(vertices: np.ndarray, faces: np.ndarray, weighting: str) -> np.ndarray:
@@ -193,7 +212,7 @@ def _rows(a, dtype) -> np.ndarray:
 
 
 def is_closed(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | None = None,
-              faces_t: np.ndarray | None = None) -> bool:
+              faces_t: np.ndarray | None = None, volume: float | None = None) -> bool:
     """True for a closed, consistently wound, outward-facing mesh.
 
     Every undirected edge must be used exactly twice, once in each direction,
@@ -208,6 +227,8 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | 
     ----------
     vertices : (V, 3) float64; faces : (F, 3) int
     vertices_t, faces_t : optional, as in ``face_normals``.
+    volume : float, optional
+        The signed volume, when the caller has it (``face_normals_and_volume``).
     """
     n_faces = len(faces)
     if n_faces == 0 or n_faces % 2:                  # 3F directed edges cannot pair up
@@ -217,6 +238,8 @@ def is_closed(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray | 
         welded = weld(vertices)
         if not _edges_pair_up(welded[ft], int(welded.max()) + 1):
             return False
+    if volume is not None:
+        return bool(volume > 0)
     # signed volume (divergence theorem), SoA, about a vertex of the mesh (any point near
     # it keeps the terms small; the volume does not depend on the origin), taken off each
     # batch's corners so the vertex table is not copied

@@ -247,6 +247,10 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
         stages.append(Stage(f"normals:{request.normals}", why))
     elif request.normals is None:
         stages.append(Stage("normals:file-or-angle", "the file's normals if it has them, else angle-weighted"))
+    if "face-normals" in needs or not request.effects.simple:
+        stages.append(Stage("face-normals", "needed by " + ", ".join(needs.get("face-normals", []) + (
+            [] if request.effects.simple else ["the scene's lighting"])) +
+            " (before rasterizing: closedness, for culling, reuses their cross products)"))
     stages.append(Stage("rasterize", "every mode shades the G-buffer"))
     if request.projection == "perspective":
         stages.append(Stage("weights:perspective", "perspective camera: perspective-correct interpolation"))
@@ -256,7 +260,7 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
            "vertex-dot-light": "N.L at the vertices: Duff's numerator (Phong) and the slerp's edge ends, for ",
            "runs": "G-buffer runs (one face, one row), set up once and expanded along the row, for ",
            "weights": "per-pixel barycentric weights, for "}
-    for n in ("runs", "weights", "face-normals", "edge-angles", "vertex-light", "vertex-dot-light"):
+    for n in ("runs", "weights", "edge-angles", "vertex-light", "vertex-dot-light"):
         if n in needs:
             stages.append(Stage(n, why.get(n, "needed by ") + ", ".join(needs[n])))
     fx = request.effects
@@ -397,6 +401,11 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
         raise ValueError(
             f"geometry lies behind the perspective camera's near plane (nearest vertex at depth "
             f"{proj.depth.min():.4g}, near plane at {camera.near:.4g}); move --eye further from the shape")
+    # per-mesh tables: computed on first use and cached on the mesh; the face normals
+    # first, so that closedness (for culling) reuses their cross products for the volume
+    if "face-normals" in needs:
+        with clock("face-normals"):
+            mesh.face_normals
     with clock("rasterize"):
         closed = may_cull and mesh.closed
         eye = np.asarray(camera.eye)
@@ -417,11 +426,9 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     if "weights" in needs:
         with clock("weights"):
             gbuf.weights
-    # per-mesh tables: computed on first use and cached on the mesh
-    for stage, table in (("face-normals", "face_normals"), ("edge-angles", "edge_angles")):
-        if stage in needs:
-            with clock(stage):
-                getattr(mesh, table)
+    if "edge-angles" in needs:
+        with clock("edge-angles"):
+            mesh.edge_tables
     with clock("vertex-light"):
         vlight = mesh.vertex_normals @ light if needs & {"vertex-light", "vertex-dot-light"} else None
     ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals)

@@ -119,3 +119,26 @@ def test_closedness_agrees_with_trimesh(mutation):
     ref = trimesh.Trimesh(v, f, process=False)
     want = ref.is_watertight and ref.is_winding_consistent and ref.volume > 0
     assert is_closed(v, f) == want
+    # and through a Mesh whose face normals were built first, so that closedness takes the
+    # signed volume from their cross products
+    from meshshade.mesh import Mesh
+
+    mesh = Mesh(v, f, v / np.linalg.norm(v, axis=1, keepdims=True))
+    mesh.face_normals
+    assert mesh.closed == want
+
+
+@pytest.mark.parametrize("inside_out", [False, True])
+def test_signed_volume_from_the_face_normal_pass_equals_trimesh(inside_out):
+    import trimesh
+
+    from meshshade.normals import face_normals, face_normals_and_volume
+
+    base = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(base.vertices) + [10.0, -5.0, 2.0], np.asarray(base.faces)   # off the origin
+    if inside_out:
+        f = f[:, ::-1]
+    normals, volume = face_normals_and_volume(v, f)
+    ref = trimesh.Trimesh(v, f, process=False)
+    assert volume == pytest.approx(ref.volume, rel=1e-12)            # trimesh: signed, - if inside out
+    np.testing.assert_array_equal(normals, face_normals(v, f))
