@@ -93,7 +93,9 @@ class Camera:
         up = np.asarray(self.up)
         cross = np.linalg.norm(np.cross(fwd / dist, up))
         if not cross > 1e-9 * max(np.linalg.norm(up), 1e-300):
-            raise ValueError(f"up {list(self.up)} must not be parallel to the view direction {list(fwd / dist)}")
+            view = ", ".join(f"{c:g}" for c in fwd / dist)
+            raise ValueError(f"up {list(self.up)} must not be parallel to the view direction [{view}] "
+                             f"(from eye {list(self.eye)} to target {list(self.target)}); choose another up (--up)")
         if self.projection == "orthographic" and not (math.isfinite(self.height) and self.height > 0):
             raise ValueError(f"orthographic height must be positive, got {self.height!r}")
         if self.projection == "perspective" and not (0 < self.fov_deg < 180):

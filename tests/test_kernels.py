@@ -69,16 +69,28 @@ def test_slerp_antiparallel_uses_face_normal_arc():
     np.testing.assert_allclose(q, fb, atol=1e-15)
 
 
-def test_slerp_continuous_near_pi():
-    p = np.array([1.0, 0, 0])
-    out = []
+def test_slerp_near_pi_follows_the_arc_then_the_documented_fallback():
+    """Ends pi - eps apart: where the arc is defined (|P + R| >= ANTIPARALLEL_TOL) the
+    midpoint is the closed form cos(theta/2) P + sin(theta/2) W, to the slerp's own
+    conditioning there (~1e-16 / eps); beyond it the arc through the fallback normal is
+    taken (``slerp``'s docstring), so the output jumps at the switch: antiparallel ends
+    have no unique great circle, and no continuous choice exists."""
+    from meshshade.kernels import ANTIPARALLEL_TOL
+
+    p, fallback = np.array([1.0, 0, 0]), np.array([0.0, 0, 1])
     for eps in 10.0 ** -np.arange(1, 12, 0.5):
-        r = _perturbed(p, math.pi - eps, [0, 0, 1])
-        q, _ = slerp(p[None], r[None], np.array([0.5]), np.array([[0.0, 0, 1]]))
-        out.append(q[0])
-    out = np.array(out)
-    assert np.all(np.isfinite(out))
-    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1, atol=1e-14)
+        theta = math.pi - eps
+        r = _perturbed(p, theta, [0, 0, 1])
+        w = (r - math.cos(theta) * p) / math.sin(theta)              # the arc's direction at P
+        q, anti = slerp(p[None], r[None], np.array([0.5]), fallback[None])
+        assert np.all(np.isfinite(q)) and abs(np.linalg.norm(q[0]) - 1) < 1e-14
+        if np.linalg.norm(p + r) >= ANTIPARALLEL_TOL:
+            assert not anti[0]
+            np.testing.assert_allclose(q[0], math.cos(theta / 2) * p + math.sin(theta / 2) * w,
+                                       atol=1e-15 / eps + 1e-15, err_msg=str(eps))
+        else:
+            assert anti[0]
+            np.testing.assert_allclose(q[0], fallback, atol=1e-15)  # t = 1/2 on the arc through it
 
 
 def test_angle_accurate_near_zero_and_pi():

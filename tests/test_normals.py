@@ -51,11 +51,23 @@ def test_estimated_normals_approach_analytic(weighting):
     assert err[1] < err[0] / 3 or err[1] < 1e-12         # Max's weights are exact on both
 
 
-def test_estimation_never_accumulates():
+def test_estimation_never_accumulates_onto_normals_a_mesh_carries():
+    """A loaded mesh that carries normals of its own (here deliberately wrong ones), shaded
+    with --normals angle: the pipeline's estimate must start from zero, not from those, and
+    equal trimesh's independent angle-weighted normals of the bare geometry."""
+    import trimesh
+
+    from meshshade.loading import LoadedMesh
+    from meshshade.pipeline import _mesh_normals
+
     m = Sphere().tessellate(8)
-    a, _ = estimate_vertex_normals(m.vertices, m.faces, "angle")
-    b, _ = estimate_vertex_normals(m.vertices, m.faces, "angle")
-    np.testing.assert_array_equal(a, b)
+    v, f = np.asarray(m.vertices), np.asarray(m.faces).astype(np.intp)
+    stale = np.tile([0.0, 0.0, 1.0], (len(v), 1))
+    _, _, ours, kind = _mesh_normals(LoadedMesh(v, f, stale, "sphere", "test"), "angle", None, {})
+    assert kind == "angle"
+    bare = trimesh.Trimesh(v, f, process=False)
+    want = trimesh.geometry.weighted_vertex_normals(len(v), f, bare.face_normals, bare.face_angles)
+    np.testing.assert_allclose(ours, want, atol=1e-12)
 
 
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
@@ -132,7 +144,7 @@ def test_closedness_agrees_with_trimesh(mutation):
 def test_signed_volume_from_the_face_normal_pass_equals_trimesh(inside_out):
     import trimesh
 
-    from meshshade.normals import face_normals, face_normals_and_volume
+    from meshshade.normals import face_normals_and_volume
 
     base = trimesh.creation.icosphere(subdivisions=3)
     v, f = np.asarray(base.vertices) + [10.0, -5.0, 2.0], np.asarray(base.faces)   # off the origin
@@ -141,4 +153,4 @@ def test_signed_volume_from_the_face_normal_pass_equals_trimesh(inside_out):
     normals, volume = face_normals_and_volume(v, f)
     ref = trimesh.Trimesh(v, f, process=False)
     assert volume == pytest.approx(ref.volume, rel=1e-12)            # trimesh: signed, - if inside out
-    np.testing.assert_array_equal(normals, face_normals(v, f))
+    np.testing.assert_allclose(normals, ref.face_normals, atol=1e-12)  # trimesh's own normals

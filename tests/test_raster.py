@@ -242,3 +242,40 @@ def test_corner_sort_matches_a_stable_argsort_bit_for_bit():
     # values compared as bit patterns: the select must not round, and -0.0 / NaN survive
     assert np.array_equal(np.stack(xs).view(np.int64), np.take_along_axis(x, order, 0).view(np.int64))
     assert np.array_equal(np.stack(ys), np.take_along_axis(y, order, 0))   # -0.0 == 0.0 here
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_depth_planes_against_the_slow_reference(seed):
+    """Interpenetrating triangles with their own depth at every vertex: the winner at each
+    pixel against the slow reference's per-pixel barycentric depth, wherever the reference's
+    best depth beats the next covering face by more than float32 can resolve (the z-buffer
+    keys hold float32 depth), and the G-buffer's interpolated depth against it."""
+    from reference_raster import covers, edge, signed_area2
+
+    rng = np.random.default_rng(100 + seed)
+    w, h = 37, 23
+    xy, _, faces = random_dyadic_mesh(rng, w, h, n_triangles=40)
+    depth = np.round(rng.uniform(0.1, 0.9, size=len(xy)) * 1024) / 1024      # per vertex, dyadic
+    g = _raster(xy, depth, faces, w, h, False)
+    # every face's reference depth at every pixel centre (inf where it does not cover it)
+    jj, ii = np.mgrid[0:h, 0:w]
+    px, py = ii + 0.5, jj + 0.5
+    z = np.full((len(faces), h, w), np.inf)
+    for f, tri in enumerate(faces):
+        v = xy[tri]
+        d = signed_area2(v)
+        if d == 0:
+            continue
+        (x0, y0), (x1, y1), (x2, y2) = v
+        zf = (edge(x1, y1, x2, y2, px, py) * depth[tri[0]] + edge(x2, y2, x0, y0, px, py) * depth[tri[1]]
+              + edge(x0, y0, x1, y1, px, py) * depth[tri[2]]) / d
+        z[f] = np.where(covers(v, px, py), zf, np.inf)
+    order = np.sort(z, axis=0)
+    covered = np.isfinite(order[0])
+    with np.errstate(invalid="ignore"):                          # inf - inf where one face covers
+        clear = covered & ~(order[1] - order[0] <= 1e-5)        # a margin float32 resolves
+    want = np.argmin(z, axis=0)
+    assert (clear & np.isfinite(order[1])).sum() > 50           # real occlusions among them
+    np.testing.assert_array_equal(g.face_id[clear], want[clear])
+    np.testing.assert_array_equal(g.mask, covered)
+    np.testing.assert_allclose(g.depth[clear], order[0][clear], rtol=0, atol=1e-6)

@@ -94,8 +94,19 @@ def test_degenerate_triangles_draw_nothing_and_make_no_nan(weighting):
 
 
 # ---------------------------------------------------------------- slivers
+def _plane_weights(g):
+    """The unclamped barycentric plane weights (3, n) at the covered pixel centres."""
+    a1, b1, a2, b2, x0, y0 = g.setup.planes(g.face)
+    qx, qy = g.cols + 0.5 - x0, g.rows + 0.5 - y0
+    w1, w2 = a1 * qx + b1 * qy, a2 * qx + b2 * qy
+    return np.stack([1 - w1 - w2, w1, w2])
+
+
 @pytest.mark.parametrize("aspect", [1e3, 1e5, 1e8])
 def test_slivers_keep_weights_and_gouraud_in_range(aspect):
+    """Slivers 1e4 px long, 1e4 px from the origin: the set-up relative to one vertex keeps
+    their plane weights accurate (the unclamped weights stay within 1e-9 of [0, 1]; with
+    absolute coordinates the products would lose ~1e-8 of each), and Gouraud in range."""
     w, h = 10240, 6
     length = 1e4
     thick = length / aspect
@@ -105,12 +116,40 @@ def test_slivers_keep_weights_and_gouraud_in_range(aspect):
     d = np.full(3, 0.5)
     g = rasterize(xy, d, np.ones(3), d, faces, (w, h))
     assert g.pixel.size > 100                      # it does cover a row of pixel centres
+    raw = _plane_weights(g)
+    assert raw.min() >= -1e-9 and raw.max() <= 1 + 1e-9
     assert np.all(g.weights >= 0)
     np.testing.assert_allclose(g.weights.sum(axis=0), 1.0, atol=1e-15)
     corner_light = np.array([0.9, -0.2, 0.35])[:, None] * np.ones((3, g.pixel.size))
     vals = gouraud_clipped(corner_light, g.weights)
     assert np.all(np.isfinite(vals))
     assert vals.min() >= 0.0 and vals.max() <= 0.9
+
+
+def test_a_raster_collinear_sliver_has_its_weights_clamped():
+    """A triangle collinear on the raster up to the projection's rounding (doubled area
+    ~1e-14 px^2) wins the pixel centres on its line, where its plane weights are garbage
+    (below -0.1): ``GBuffer.weights`` clamps and renormalises them, and every pass stays
+    in the vertex range (this fails if the clamp is removed)."""
+    from meshshade.camera import Camera
+    from meshshade.mesh import Mesh
+
+    cam = Camera("orthographic", eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0), size=(22, 60),
+                 height=60.0, near=0.0, far=10.0)
+    verts = np.array([[4.0, -25.0, -0.066], [11.0, -18.0, -0.862], [7.5, -21.5, 1.417]])   # y = x - 29
+    normals = np.array([[0.6, 0.0, 0.8], [0.0, 0.6, 0.8], [0.0, 0.0, 1.0]])
+    out = shade_mesh(Mesh(verts, np.array([[0, 1, 2]]), normals), cam, (0.3, 0.2, 1.0), ("gouraud", "phong"),
+                     may_cull=False)
+    g = out.gbuffer
+    assert g.pixel.size > 0 and abs(g.setup.area2[0]) < 1e-12
+    assert _plane_weights(g).min() < -0.01                   # the clamp has work to do
+    assert g.weights.min() >= 0.0
+    np.testing.assert_allclose(g.weights.sum(axis=0), 1.0, atol=1e-15)
+    light = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+    corner = np.maximum(normals @ light, 0.0)
+    for m in ("gouraud", "phong"):
+        v = out.modes[m].values
+        assert np.all((v >= corner.min() - 1e-12) & (v <= 1.0)), m
 
 
 # ---------------------------------------------------------------- near the limb, grazing light
@@ -221,7 +260,7 @@ def test_normalize_extreme_magnitudes_with_fallback(log_mag, a):
     (["--size", "100000x100000", "--max-memory", "2G"], "more than the 2.0 GB available (--max-memory)"),
     (["--light", "nan,0,1"], "light must be three finite numbers"),
     (["--eye", "0,0,0", "--target", "0,0,0"], "eye and target must differ"),
-    (["--eye", "0,5,0"], "must not be parallel to the view direction"),
+    (["--eye", "0,5,0"], "must not be parallel to the view direction [0, -1, 0] (from eye [0.0, 5.0, 0.0]"),
     (["--max-memory", "lots"], "expected a memory size like 512M or 2G"),
 ])
 def test_bad_input_is_one_line_with_exit_2(args, message, tmp_path):
