@@ -129,7 +129,7 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
         if mode == "flat":
             # the face normal, lit per pixel (constant per face only under directional diffuse light)
             px_sign = np.ones(gbuf.face.size) if gbuf.all_front else gbuf.face_sign[gbuf.face]
-            normal = mesh.face_normals[gbuf.face] * px_sign[:, None]
+            normal = np.take(mesh.face_normals, gbuf.face, axis=0) * px_sign[:, None]
         elif mode == "phong":
             normal, short = _phong_vector(gbuf, ctx)
             diagnostics["short_normal_fallback"] = int(short.sum())

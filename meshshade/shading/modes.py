@@ -122,7 +122,8 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     if len(fn) <= r.face.size:
         per_run = (fn @ ctx.light)[r.face]
     else:                                                  # more faces than runs
-        per_run = fn[r.face] @ ctx.light
+        # np.take gathers rows 2.5 to 6x as fast as fancy indexing (PERFORMANCE.md: row gathers)
+        per_run = np.take(fn, r.face, axis=0) @ ctx.light
     sign = _run_sign(gbuf)
     if sign is not None:
         per_run *= sign
@@ -131,7 +132,7 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     values = per_run if r.unit else r.map(lambda c: c.repeat(per_run[c.a:c.b]))
     normal = None
     if ctx.want_normals:
-        normal = fn[gbuf.face] * np.reshape(_pixel_sign(gbuf), (-1, 1))
+        normal = np.take(fn, gbuf.face, axis=0) * np.reshape(_pixel_sign(gbuf), (-1, 1))
     return _finish("flat", gbuf, values, normal)
 
 
@@ -208,10 +209,9 @@ def _corner_normals(gbuf, ctx, idx=None):
     corner gather; a few: gathered for those alone)."""
     vn = ctx.vertex_normals
     if idx is None:
-        c = gbuf.corners
-        return np.stack([vn[c[k]] for k in range(3)])
+        return np.take(vn, gbuf.corners, axis=0)        # rows by np.take: see shade_flat
     ft, face = ctx.mesh.faces_t, gbuf.face[idx]
-    return np.stack([vn[ft[k][face]] for k in range(3)])
+    return np.take(vn, np.stack([ft[k][face] for k in range(3)]), axis=0)
 
 
 def _toward_viewer(gbuf, normals, idx=None):
@@ -226,7 +226,8 @@ def _phong_vector(gbuf, ctx, idx=None):
     """Explicit Phong normals (k, 3) for pixels ``idx`` (all when None), flipped on back faces."""
     sel = slice(None) if idx is None else idx
     weights = gbuf.weights if idx is None else gbuf.weights_at(idx)
-    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), weights, ctx.mesh.face_normals[gbuf.face[sel]])
+    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), weights,
+                            np.take(ctx.mesh.face_normals, gbuf.face[sel], axis=0))
     return _toward_viewer(gbuf, n, idx), short
 
 
@@ -380,9 +381,9 @@ def slerp_normals(gbuf, ctx, idx=None):
     ends, u, v, s = scanline_parameters(gbuf, idx)
     vn = ctx.vertex_normals
     face = gbuf.face if idx is None else gbuf.face[idx]
-    fb, _ = normalize(ctx.mesh.face_normals[face], fallback=np.array([0.0, 0.0, 1.0]))
-    n_long, a1 = slerp(vn[ends[0]], vn[ends[1]], u, fb)
-    n_short, a2 = slerp(vn[ends[2]], vn[ends[3]], v, fb)
+    fb, _ = normalize(np.take(ctx.mesh.face_normals, face, axis=0), fallback=np.array([0.0, 0.0, 1.0]))
+    n_long, a1 = slerp(np.take(vn, ends[0], axis=0), np.take(vn, ends[1], axis=0), u, fb)
+    n_short, a2 = slerp(np.take(vn, ends[2], axis=0), np.take(vn, ends[3], axis=0), v, fb)
     n, a3 = slerp(n_long, n_short, s, fb)
     return _toward_viewer(gbuf, n, idx), a1 | a2 | a3
 
@@ -651,7 +652,8 @@ def spherical_average(normals: np.ndarray, weights: np.ndarray, fallback: np.nda
 def spherical_normals(gbuf, ctx):
     """Spherical-average normals (n, 3) at every covered pixel, flipped on back faces, and
     a (n,) bool of pixels whose starting lerp had no direction."""
-    n, short = spherical_average(_corner_normals(gbuf, ctx), gbuf.weights, ctx.mesh.face_normals[gbuf.face])
+    n, short = spherical_average(_corner_normals(gbuf, ctx), gbuf.weights,
+                                 np.take(ctx.mesh.face_normals, gbuf.face, axis=0))
     return _toward_viewer(gbuf, n), short
 
 
