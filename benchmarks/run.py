@@ -89,7 +89,13 @@ def bench_ours(mesh, cam, modes, runs):
     totals = []
     our_frame(mesh, cam, modes)
     our_frame(mesh, cam, modes)
+    out = None
     for _ in range(runs):
+        # the previous frame's result (G-buffer, runs, images) is released before the next
+        # frame, as VTK's four images are between its timed calls (``bench_vtk``) and every
+        # other timing here (``timed``) does; held alive, it made the next frame ~10% slower
+        # at 40k triangles and 512^2 (its memory is not reused while it is alive)
+        out = None
         t0 = time.perf_counter()
         out, times = our_frame(mesh, cam, modes)
         totals.append(time.perf_counter() - t0)
