@@ -340,3 +340,18 @@ def test_images_smaller_than_the_ssim_window_score_without_ssim():
     r = render(RenderRequest(shape="sphere", facets=8, size=(9, 6), modes=("phong",)))
     sc = r.scores["phong"]
     assert sc.ssim is None and sc.ssim_surface is None and math.isfinite(sc.psnr_surface)
+
+
+def test_the_finiteness_invariant_sees_nan_and_inf_and_not_a_large_sum():
+    from meshshade.pipeline import _require_finite
+
+    _require_finite("x", np.array([1e308, 1e308, 0.5]))          # the sum overflows; the values do not
+    for bad in (np.nan, np.inf, -np.inf):
+        v = np.ones(1000)
+        v[517] = bad
+        with pytest.raises(RuntimeError, match="1 non-finite values"):
+            _require_finite("shade:x", v)
+    v = np.ones(10)
+    v[[2, 3]] = [np.inf, -np.inf]                                 # inf - inf: the sum is NaN
+    with pytest.raises(RuntimeError, match="2 non-finite values"):
+        _require_finite("shade:x", v)
