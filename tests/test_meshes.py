@@ -170,8 +170,19 @@ def test_to_pyvista_carries_per_vertex_and_per_face_scalars():
     poly = meshshade.to_pyvista(r)
     assert poly.n_cells == len(r.shaded_mesh.faces)
     assert "normal_error_deg" in poly.point_data and poly.point_data["normal_error_deg"].max() > 0
+    # the angle between the area-weighted normals that were shaded and the sphere's exact ones
+    # (the unit position vectors), by arccos here: far from 0 and pi it is accurate enough
+    shaded, exact = np.asarray(r.shaded_mesh.vertex_normals), np.asarray(r.shaded_mesh.vertices)
+    exact = exact / np.linalg.norm(exact, axis=1, keepdims=True)
+    want_deg = np.degrees(np.arccos(np.clip(np.sum(shaded * exact, axis=1), -1, 1)))
+    np.testing.assert_allclose(poly.point_data["normal_error_deg"], want_deg, atol=1e-5)
     err = poly.cell_data["phong_mean_abs_error"]
     assert np.all(np.isfinite(err)) and err.max() > 0
+    # per face, the mean |Phong - reference| over the pixels the face won, from the images
+    face_id, diff = r.gbuffer.face_id, np.abs(r.modes["phong"].image - r.reference.image)
+    for f in range(len(r.shaded_mesh.faces)):
+        won = face_id == f
+        assert err[f] == pytest.approx(diff[won].mean() if won.any() else 0.0, abs=1e-12), f
 
 
 def test_reference_kinds_are_recorded(files, tmp_path):

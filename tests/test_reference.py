@@ -67,6 +67,7 @@ def test_cylinder_side_and_caps():
     np.testing.assert_allclose(n[0], [0.2 / 0.5, 0, math.sqrt(0.25 - 0.04) / 0.5], atol=1e-14)
     np.testing.assert_allclose(t[1], 4.5)
     np.testing.assert_allclose(n[1], [0, 1, 0])
+    np.testing.assert_allclose(t[2], 4.5)                 # the bottom cap, y = -0.5, from y = -5
     np.testing.assert_allclose(n[2], [0, -1, 0])
     assert np.isinf(t[3]) and np.isinf(t[4])          # beside the side; above the top
 

@@ -69,8 +69,18 @@ def test_sine_sheet_vertices_and_normals():
 
 
 def test_double_sine_varies_in_two_directions():
-    m = DoubleSineSheet().tessellate(4)
-    n = np.asarray(m.vertex_normals)
+    """Vertex positions and normals against the closed form z = A sin(k (x - x0)) sin(k (y - y0)),
+    n ~ (-z_x, -z_y, 1), written out here."""
+    surf = DoubleSineSheet(amplitude=0.3, wavelength=2.0, periods=1.0)
+    m = surf.tessellate(4)
+    v, n = np.asarray(m.vertices), np.asarray(m.vertex_normals)
+    a, k, x0 = 0.3, np.pi, -1.0
+    x, y = v[:, 0], v[:, 1]
+    np.testing.assert_allclose(v[:, 2], a * np.sin(k * (x - x0)) * np.sin(k * (y - x0)), atol=1e-12)
+    zx = a * k * np.cos(k * (x - x0)) * np.sin(k * (y - x0))
+    zy = a * k * np.sin(k * (x - x0)) * np.cos(k * (y - x0))
+    want = np.stack([-zx, -zy, np.ones_like(zx)], 1)
+    np.testing.assert_allclose(n, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-12)
     assert np.ptp(n[:, 0]) > 0.1 and np.ptp(n[:, 1]) > 0.1
 
 
