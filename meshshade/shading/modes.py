@@ -80,15 +80,15 @@ def _finish_fast(name, gbuf, ctx, values, hard, vector_path, fallback_key):
 
 
 def _by_chunks(gbuf, ctx, kernel):
-    """Run a scalar fast pass chunk by chunk: ``kernel(gbuf, ctx, chunk)`` returns the
-    chunk's values (m,) and the covered-pixel indices of its hard pixels. Returns all
-    values (n,) and all hard indices."""
+    """Run a scalar fast pass chunk by chunk: ``kernel(gbuf, ctx, chunk, out)`` writes the
+    chunk's values into ``out`` (m,) (its last operation's output, so nothing is copied) and
+    returns the covered-pixel indices of its hard pixels. Returns all values (n,) and all
+    hard indices."""
     runs = gbuf.runs
     values = np.empty(runs.n)
     hard = [np.zeros(0, dtype=np.intp)]
     for c in runs.chunks:
-        values[c.lo:c.hi], h = kernel(gbuf, ctx, c)
-        hard.append(h)
+        hard.append(kernel(gbuf, ctx, c, values[c.lo:c.hi]))
     return values, np.concatenate(hard)
 
 
@@ -231,9 +231,10 @@ def _phong_vector(gbuf, ctx, idx=None):
     return _toward_viewer(gbuf, n, idx), short
 
 
-def _phong_chunk(gbuf, ctx, c):
-    """Phong intensities (m,) of one run chunk by Duff's identity, and the indices (into the
-    covered pixels) of pixels whose lerped normal is too short for the quadratic form."""
+def _phong_chunk(gbuf, ctx, c, out):
+    """Phong intensities of one run chunk by Duff's identity, into ``out`` (m,); returns the
+    indices (into the covered pixels) of pixels whose lerped normal is too short for the
+    quadratic form."""
     vid, vnt, light = c.vid, ctx.mesh.vertex_normals_t, ctx.light
     q = [gbuf.inv_w[vid[k]] for k in range(3)] if gbuf.perspective else None
     # per run: N0 + x dN by axis, and the dot products |N0|^2, 2 N0 . dN, |dN|^2,
@@ -286,8 +287,8 @@ def _phong_chunk(gbuf, ctx, c):
         np.maximum(s2, threshold, out=s2)
     else:
         hard = np.zeros(0, dtype=np.intp)
-    values /= np.sqrt(s2, out=s2)
-    return values, hard
+    np.divide(values, np.sqrt(s2, out=s2), out=out)
+    return hard
 
 
 def shade_phong(gbuf, ctx) -> ModeResult:
@@ -420,9 +421,10 @@ _SPAN_MAX_D2 = float(np.nextafter(4.0, 0.0))
 _SPAN_TOLERANCE = 1e-13
 
 
-def _slerp_chunk(gbuf, ctx, c):
-    """Slerp intensities (m,) of one run chunk by the scalar run-length form, and the
-    indices (into the covered pixels) of pixels that need the explicit vector path."""
+def _slerp_chunk(gbuf, ctx, c, out):
+    """Slerp intensities of one run chunk by the scalar run-length form, into ``out`` (m,);
+    returns the indices (into the covered pixels) of pixels that need the explicit vector
+    path."""
     mesh, setup = ctx.mesh, gbuf.setup
     rf, length = c.face, c.length
     ry = c.row + 0.5
@@ -568,8 +570,8 @@ def _slerp_chunk(gbuf, ctx, c):
     values += rep(l_long)
     values *= r
     l_long *= 0.5
-    values -= rep(l_long)
-    return values, gbuf.runs.pixels_of(np.flatnonzero(hard_run) + c.a)
+    np.subtract(values, rep(l_long), out=out)
+    return gbuf.runs.pixels_of(np.flatnonzero(hard_run) + c.a)
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
