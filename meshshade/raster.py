@@ -96,11 +96,16 @@ class _FaceSetup:
     order: np.ndarray
     thin: list = field(default_factory=list)
 
+    def vid(self, face) -> list[np.ndarray]:
+        """The vertex ids of the faces ``face`` (an index array or a slice), corner by
+        corner: three (k,) intp arrays."""
+        return [self.faces_t[k][face] for k in range(3)]
+
     def corners(self, face) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Corner coordinates x, y of the faces ``face`` (an index array or a slice): two
         lists of three (k,) float64 arrays, one per corner (1-D arrays: selecting faces
         from them later is a 1-D gather, and no (3, k) stack is copied)."""
-        vid = [self.faces_t[k][face] for k in range(3)]
+        vid = self.vid(face)
         return [self.X[v] for v in vid], [self.Y[v] for v in vid]
 
     def planes(self, face: np.ndarray, vid: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
@@ -112,7 +117,7 @@ class _FaceSetup:
         has runs. Degenerate faces give non-finite values; they never win a pixel.
         """
         if vid is None:
-            vid = [self.faces_t[k][face] for k in range(3)]
+            vid = self.vid(face)
         # gathered one by one: stacking them as ``corners`` does would copy them again
         X, Y = self.X, self.Y
         x0, y0 = X.take(vid[0]), Y.take(vid[0])
@@ -634,18 +639,15 @@ def _sort3(y, x):
     masks cost 4x as much on a mesh whose corner order has no pattern (a scan, say),
     and 1.15x on a UV sphere's regular one.
     """
-    (ya, yb, yc) = y
-    xa, xb, xc = (v.view(np.int64) for v in x)
-    sa = np.zeros(ya.shape, dtype=np.int8)
-    sb, sc = sa + 1, sa + 2
+    ys, xs = list(y), [v.view(np.int64) for v in x]
+    s0 = np.zeros(ys[0].shape, dtype=np.int8)
+    ss = [s0, s0 + 1, s0 + 2]
     for i, j in ((0, 1), (1, 2), (0, 1)):
-        ys, xs, ss = [ya, yb, yc], [xa, xb, xc], [sa, sb, sc]
         s = (ys[i] > ys[j]).view(np.int8)                   # 0/1; equal keys keep their order
         ys[i], ys[j] = np.minimum(ys[i], ys[j]), np.maximum(ys[i], ys[j])
         xs[i], xs[j] = _swap_bits(s.astype(np.int64), xs[i], xs[j])
         ss[i], ss[j] = _swap_bits(s, ss[i], ss[j])
-        (ya, yb, yc), (xa, xb, xc), (sa, sb, sc) = ys, xs, ss
-    return (ya, yb, yc), tuple(v.view(np.float64) for v in (xa, xb, xc)), (sa, sb, sc)
+    return tuple(ys), tuple(v.view(np.float64) for v in xs), tuple(ss)
 
 
 def _swap_bits(s, a, b):

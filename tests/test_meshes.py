@@ -171,10 +171,12 @@ def test_to_pyvista_carries_per_vertex_and_per_face_scalars():
     assert poly.n_cells == len(r.shaded_mesh.faces)
     assert "normal_error_deg" in poly.point_data and poly.point_data["normal_error_deg"].max() > 0
     # the angle between the area-weighted normals that were shaded and the sphere's exact ones
-    # (the unit position vectors), by arccos here: far from 0 and pi it is accurate enough
+    # (the unit position vectors), by Kahan's 2 atan2(|a - b|, |a + b|) written out here (acos
+    # of the dot product would lose the small angles: NUMERICS.md)
     shaded, exact = np.asarray(r.shaded_mesh.vertex_normals), np.asarray(r.shaded_mesh.vertices)
     exact = exact / np.linalg.norm(exact, axis=1, keepdims=True)
-    want_deg = np.degrees(np.arccos(np.clip(np.sum(shaded * exact, axis=1), -1, 1)))
+    want_deg = np.degrees(2 * np.arctan2(np.linalg.norm(shaded - exact, axis=1),
+                                         np.linalg.norm(shaded + exact, axis=1)))
     np.testing.assert_allclose(poly.point_data["normal_error_deg"], want_deg, atol=1e-5)
     err = poly.cell_data["phong_mean_abs_error"]
     assert np.all(np.isfinite(err)) and err.max() > 0
