@@ -40,6 +40,15 @@ _EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
 #: triangles and 512^2, 0.75x at 360 triangles and 2048^2, and 0.9x at 40k triangles
 #: and 512^2 (2^14 faces was a little faster at 1M and 512^2, a little slower elsewhere).
 FACE_BATCH = 1 << 13
+#: Meshes with at least this many faces per image pixel take ``FINE_FACE_BATCH`` faces per
+#: batch: most of their faces cover a pixel centre or none, so few survive the per-face
+#: stage, and the span stage's temporaries stay as small as with 2^13 larger faces; the
+#: per-batch overhead is then what counts. Against 2^13, measured in one process: 0.89x at
+#: 1M triangles and 512^2, 0.91x at 1M and 1024^2, 0.92x at 5M and 2048^2, 0.95x at 250k
+#: and 512^2; but 1.03x at 40k and 512^2 and 0.97x at 1M and 2048^2 (0.15 and 0.24 faces
+#: per pixel), so coarser meshes keep 2^13.
+FINE_FACES_PER_PIXEL = 0.5
+FINE_FACE_BATCH = 1 << 14
 #: Mean run length above which per-run values are expanded with ``np.repeat``
 #: rather than gathered per pixel (``RunChunk.repeat``).
 _LONG_RUNS = 8
@@ -304,6 +313,8 @@ class Runs(_RunFields):
 
     def pixels_of(self, runs: np.ndarray) -> np.ndarray:
         """Indices (k,) intp of the covered pixels of the runs ``runs`` (m,), in order."""
+        if runs.size == 0:                  # the common case in the passes: no hard run
+            return np.zeros(0, dtype=np.intp)
         length = self.length[runs]
         first = np.cumsum(length) - length
         return np.repeat(self.start[runs] - first, length) + np.arange(int(length.sum()), dtype=np.intp)
@@ -708,8 +719,9 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         setup = _face_setup(xy, np.ascontiguousarray(faces.T))
     faces_t = setup.faces_t
     n_deg = n_cull = n_spans = n_frags = 0
-    for start in range(0, len(faces), FACE_BATCH):
-        stop = min(start + FACE_BATCH, len(faces))
+    batch = FINE_FACE_BATCH if len(faces) >= FINE_FACES_PER_PIXEL * width * height else FACE_BATCH
+    for start in range(0, len(faces), batch):
+        stop = min(start + batch, len(faces))
         x, y = setup.corners(slice(start, stop))
         area2 = _area2(x, y, out=setup.area2[start:stop])
         d = [depth01[faces_t[k, start:stop]] for k in range(3)]

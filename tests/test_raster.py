@@ -148,6 +148,21 @@ def test_batches_give_the_same_image(monkeypatch):
     np.testing.assert_array_equal(_raster(xy, depth, faces, 40, 30).face_id, whole)
 
 
+def test_fine_meshes_take_the_fine_batches_and_give_the_same_image(monkeypatch):
+    import meshshade.raster as raster
+
+    rng = np.random.default_rng(12)
+    xy, depth, faces = random_dyadic_mesh(rng, 20, 15, n_triangles=200)   # 0.67 faces per pixel
+    whole = _raster(xy, depth, faces, 20, 15).face_id
+    batches = []
+    area2 = raster._area2
+    monkeypatch.setattr(raster, "_area2", lambda *a, **k: batches.append(1) or area2(*a, **k))
+    monkeypatch.setattr(raster, "FACE_BATCH", 10 ** 6)
+    monkeypatch.setattr(raster, "FINE_FACE_BATCH", 9)
+    np.testing.assert_array_equal(_raster(xy, depth, faces, 20, 15).face_id, whole)
+    assert len(batches) == -(-200 // 9)                # the fine batch size was the one used
+
+
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("w", [32, 37])          # a power-of-two width takes the shift path
 @pytest.mark.parametrize("chunk", [1 << 16, 7])  # one chunk; many, and runs longer than one
