@@ -809,18 +809,18 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         cL *= Ldx
         cR *= Rdx
 
+        # The estimates xl, xr are far closer than half a pixel to the true crossings, so only
+        # the pixel whose centre is nearest, floor(x), can be misjudged by them: one exact
+        # edge function there decides each end. Estimates outside the image are clipped to
+        # [-1, W + 1] first, so that pixel is never in the image unless the crossing is.
         # first inside column: centre on or right of the left edge (E >= 0)
         i0 = np.clip(xl, -1.0, width + 1.0, out=xl)
-        i0 -= 0.5
-        np.ceil(i0, out=i0)
-        i0 -= _edge_on_row(i0, -0.5, Lax, Ldy, cL) >= 0            # pixel i0-1 is inside too
-        i0 += _edge_on_row(i0, 0.5, Lax, Ldy, cL) < 0              # pixel i0 is outside
+        np.floor(i0, out=i0)
+        i0 += _edge_on_row(i0, 0.5, Lax, Ldy, cL) < 0              # pixel floor(xl) is outside
         # first outside column: centre on or right of the right edge (E >= 0)
         i1 = np.clip(xr, -1.0, width + 1.0, out=xr)
-        i1 -= 0.5
-        np.ceil(i1, out=i1)
-        i1 += _edge_on_row(i1, 0.5, Rax, Rdy, cR) < 0              # pixel i1 is still inside
-        i1 -= _edge_on_row(i1, -0.5, Rax, Rdy, cR) >= 0            # pixel i1-1 is outside
+        np.floor(i1, out=i1)
+        i1 += _edge_on_row(i1, 0.5, Rax, Rdy, cR) < 0              # pixel floor(xr) is inside
         i0 = np.clip(i0, 0, width).astype(np.intp)
         i1 = np.clip(i1, 0, width).astype(np.intp)
         cols = np.maximum(i1 - i0, 0)
