@@ -32,6 +32,29 @@ def test_matches_slow_reference_face_for_face(seed, cull, grid):
     assert mismatch.size == 0, f"{len(mismatch)} pixels differ, first at (row, col) {mismatch[:5].tolist()}"
 
 
+@pytest.mark.parametrize("scale_log2", [20, 30, 40])
+@pytest.mark.parametrize("cull", [False, True])
+def test_far_corners_match_slow_reference_face_for_face(scale_log2, cull):
+    # corners up to 2^40 px outside the image, whose edges still cross it: the span ends are
+    # estimated from slopes of up to ~2^40 and then fixed by one exact edge function at the
+    # nearest pixel centre, which is right only while the estimate is within half a pixel
+    far_pixels = 0
+    for seed in range(8):
+        rng = np.random.default_rng(500 + seed)
+        w, h = 29, 21
+        xy, depth, faces = random_dyadic_mesh(rng, w, h, n_triangles=40)
+        far = rng.random(len(xy)) < 0.3
+        centre = np.array([w / 2, h / 2])
+        xy[far] = np.round((xy[far] - centre) * 2.0 ** scale_log2 / w) + np.round(centre)
+        fast = _raster(xy, depth, faces, w, h, cull).face_id
+        slow = slow_rasterize(xy, depth, faces, w, h, cull_back=cull)
+        far_face = far[faces].any(axis=1)
+        far_pixels += np.count_nonzero(far_face[fast[fast >= 0]])
+        mismatch = np.argwhere(fast != slow)
+        assert mismatch.size == 0, f"seed {seed}: {len(mismatch)} pixels differ, first at {mismatch[:5].tolist()}"
+    assert far_pixels > 500, f"expected faces with far corners to win many pixels, got {far_pixels}"
+
+
 def test_ties_on_shared_edges_follow_top_left_rule():
     # pixel centres lie exactly on the diagonal and on the square's sides
     xy = np.array([[0.5, 0.5], [3.5, 0.5], [3.5, 3.5], [0.5, 3.5]])
