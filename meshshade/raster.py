@@ -680,9 +680,8 @@ def _edge_table(T, M, B):
 
     Returns
     -------
-    (a_x, a_y, d_x, d_y, slope), each (3f,) float64, indexed by ``edge * f + face``;
-    a is the upper endpoint, d = b - a and slope = d_x / d_y (non-finite for a
-    horizontal edge, which bounds no span).
+    (a_x, a_y, d_x, d_y), each (3f,) float64, indexed by ``edge * f + face``; a is the
+    upper endpoint and d = b - a.
     """
     ax = np.concatenate([T[0], T[0], M[0]])
     ay = np.concatenate([T[1], T[1], M[1]])
@@ -690,8 +689,7 @@ def _edge_table(T, M, B):
     dx -= ax
     dy = np.concatenate([B[1], M[1], B[1]])
     dy -= ay
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return ax, ay, dx, dy, dx / dy
+    return ax, ay, dx, dy
 
 
 def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull_back: bool = False,
@@ -771,6 +769,18 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         sq = edges[2] * edges[2]
         sq += edges[3] * edges[3]
         sq = sq[:n_f] + sq[n_f:2 * n_f] + sq[2 * n_f:]
+        if not np.isfinite(sq).all():
+            # an edge between corners ~1e308 apart overflows although the doubled area,
+            # taken relative to corner 0, did not: no edge function of it means anything,
+            # so the face is dropped as degenerate (and every edge a span takes below is finite)
+            bad = ~(np.isfinite(edges[2]) & np.isfinite(edges[3]))
+            bad = bad[:n_f] | bad[n_f:2 * n_f] | bad[2 * n_f:]
+            n_deg += int(np.count_nonzero(bad))
+            rows[bad] = 0
+            sq[bad] = 0.0
+            total_rows = int(rows.sum())
+            if total_rows == 0:
+                continue
         thin = sq > THIN_FACE * np.abs(den)
         if thin.any():
             setup.thin.append(gid[thin])
@@ -789,25 +799,23 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         e_left = select_int(ll, s_tri, short)
         e_right = s_tri + short                              # the other one
         e_right -= e_left
-        Lax, Lay, Ldx, Ldy, Lk = (t[e_left] for t in edges)
-        Rax, Ray, Rdx, Rdy, Rk = (t[e_right] for t in edges)
-        # the row's offset from each edge's upper endpoint, shared by the edge's x at the
-        # row and by its edge function
-        cL, cR = yc - Lay, yc - Ray
-        with np.errstate(invalid="ignore"):
-            xl = cL * Lk
-            xl += Lax
-            xr = cR * Rk
-            xr += Rax
-        # only an overflowing slope can give NaN (0 * inf); infinities are clipped below
-        for est in (xl, xr):
-            if np.isnan(est).any():
-                est[np.isnan(est)] = 0.0
-        # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations
-        # as ``_edge`` (so shared edges agree bit for bit); the row term is shared by
-        # the two evaluations on each side
+        Lax, Lay, Ldx, Ldy = (t[e_left] for t in edges)
+        Rax, Ray, Rdx, Rdy = (t[e_right] for t in edges)
+        # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations as
+        # ``_edge`` (so shared edges agree bit for bit); their row term (p_y - a_y) d_x also
+        # gives the estimate of the edge's x at the row, a_x + row term / d_y. Every edge a
+        # span takes has d_y > 0 (the row centre lies in its y range [a_y, b_y)) and finite
+        # d (above), so the estimate is finite, or infinite where the quotient overflows,
+        # and then clipped below
+        cL = yc - Lay
         cL *= Ldx
+        cR = yc - Ray
         cR *= Rdx
+        with np.errstate(over="ignore"):
+            xl = cL / Ldy
+            xl += Lax
+            xr = cR / Rdy
+            xr += Rax
 
         # The estimates xl, xr are far closer than half a pixel to the true crossings, so only
         # the pixel whose centre is nearest, floor(x), can be misjudged by them: one exact

@@ -136,6 +136,22 @@ def test_degenerate_triangles_draw_nothing():
     assert g.stats.faces_degenerate == 3
 
 
+def test_a_face_whose_edge_overflows_draws_nothing_and_the_rest_is_unchanged():
+    # corners 1e308 either side of corner 0: the doubled area relative to corner 0 is finite
+    # (1.5e308), but the edge between the other two corners is -2e308 = -inf, so no edge
+    # function of that face means anything
+    big = np.array([[0.0, 0.0], [1e308, 0.5], [-1e308, 1.0]])
+    small = np.array([[1.0, 2.0], [9.0, 3.0], [4.0, 8.0]])
+    xy = np.vstack([big, small])
+    depth = np.array([0.1, 0.1, 0.1, 0.5, 0.5, 0.5])
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    with np.errstate(over="ignore"):                    # the overflow itself is the input
+        g = _raster(xy, depth, faces, 12, 10)
+    assert g.stats.faces_degenerate == 1
+    expected = slow_rasterize(small, depth[3:], np.array([[0, 1, 2]]), 12, 10)
+    np.testing.assert_array_equal(g.face_id, np.where(expected >= 0, 1, -1))
+
+
 def test_culling_drops_back_faces_only():
     xy = np.array([[1.0, 1.0], [9.0, 1.0], [1.0, 8.0]])
     front = np.array([[0, 2, 1]])     # D < 0 on the y-down raster
