@@ -104,3 +104,33 @@ def test_fast_paths_equal_the_explicit_forms_on_random_soups(block):
             assert np.all(np.isfinite(r.values)), (seed, m)
             ref = want[m] if m in want else np.maximum(r.normal @ light, 0.0)
             np.testing.assert_allclose(r.values, ref, atol=1e-12, rtol=0, err_msg=f"seed {seed}, {m}")
+
+
+def test_slerp_on_near_collinear_slivers_through_pixel_centres_equals_the_explicit_form():
+    # Triangles collinear on the raster up to an offset of 1e-12 to 1e-6 px, through pixel
+    # centres, orthographic: the span at a covered centre is so narrow that the span
+    # parameter of the run's ends, from x_long and x_short, lands up to ~1e-3 outside [0, 1],
+    # which sends the slerp pass down its clipped branch (8 times in these 200 scenes when
+    # this was written, counted by instrumenting the pass). It must still equal the explicit
+    # scanline slerp, whose parameters are clipped to [0, 1] too.
+    rng = np.random.default_rng(0)
+    w = h = 24
+    cam = Camera("orthographic", eye=(0, 0, 5), target=(0, 0, 0), up=(0, 1, 0), size=(w, h),
+                 height=float(h), near=0.0, far=10.0)
+    light = _unit(np.array([0.3, 0.4, 0.866]))
+    drawn = 0
+    for trial in range(200):
+        k = 10
+        start = rng.integers(0, 20, size=(k, 2)) + 0.5
+        step = rng.integers(-3, 4, size=(k, 2))
+        n = rng.integers(1, 5, size=(k, 1))
+        off = rng.choice([0.0, 1e-12, 1e-9, 1e-6], size=(k, 1)) * rng.normal(size=(k, 2))
+        xy = np.stack([start, start + 2 * n * step, start + n * step + off], 1).reshape(-1, 2)
+        v = np.stack([xy[:, 0] - w / 2, h / 2 - xy[:, 1], rng.uniform(-2, 2, size=len(xy))], 1)
+        mesh = Mesh(v, np.arange(3 * k).reshape(k, 3), _unit(rng.normal(size=(len(v), 3))))
+        out = shade_mesh(mesh, cam, light, ("slerp",), may_cull=False, want_normals=True)
+        r = out.modes["slerp"]
+        drawn += r.values.size
+        np.testing.assert_allclose(r.values, np.maximum(r.normal @ light, 0.0), atol=1e-12, rtol=0,
+                                   err_msg=f"trial {trial}")
+    assert drawn > 500, f"expected the slivers to cover pixels, got {drawn}"
