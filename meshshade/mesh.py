@@ -44,6 +44,23 @@ class EdgeTables:
     max_angle: float
 
 
+@dataclass(eq=False)
+class _EdgeRows:
+    """``Mesh``'s edge tables as they are filled, face by face (an internal cache).
+
+    angle, versine, inv_sin : (3, F) float64, as in ``EdgeTables`` where ``done``.
+    done : (F,) bool, the faces whose rows are computed; n_done of them.
+    """
+
+    angle: np.ndarray
+    versine: np.ndarray
+    inv_sin: np.ndarray
+    done: np.ndarray
+    n_done: int = 0
+    max_angle: float = 0.0
+    complete: bool = False
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """Vertices, faces and unit vertex normals, plus cached per-mesh tables.
@@ -116,17 +133,51 @@ class Mesh:
         return is_closed(self.vertices, self.faces, self.vertices_t, self.faces_t,
                          volume=self.__dict__.get("_signed_volume"))
 
-    @cached_property
+    @property
     def edge_tables(self) -> EdgeTables:
-        """Per-face tables of the corner-normal pairs, in one batched pass (see
-        ``EdgeTables``)."""
+        """Per-face tables of the corner-normal pairs, for every face (see ``EdgeTables``
+        and ``edge_tables_for``)."""
+        return self.edge_tables_for(None)
+
+    def edge_tables_for(self, faces: np.ndarray | None) -> EdgeTables:
+        """The edge tables with the rows of ``faces`` (k,) intp (every face when None)
+        computed; rows are computed once per mesh, in batches, when first asked for.
+
+        A frame asks only for the faces it draws: at 1M triangles and 512^2 that is about
+        a sixth of them, and a fresh mesh's first frame spent most of its table time
+        writing rows (and faulting in pages) for faces it never draws. Rows of faces not
+        yet asked for are undefined, and ``max_angle`` covers the rows computed so far
+        (so it is at least the largest angle among ``faces``).
+        """
+        rows = self._edge_rows
+        if not rows.complete:
+            if faces is None:
+                todo = None if rows.n_done == 0 else np.flatnonzero(~rows.done)
+            else:
+                missing = faces[~rows.done[faces]]
+                todo = None
+                if missing.size:
+                    mark = np.zeros(rows.done.size, dtype=bool)
+                    mark[missing] = True
+                    todo = np.flatnonzero(mark)
+            if faces is None or todo is not None:
+                self._fill_edge_rows(rows, todo)
+        return EdgeTables(rows.angle, rows.versine, rows.inv_sin, rows.max_angle)
+
+    @cached_property
+    def _edge_rows(self) -> "_EdgeRows":
+        n_faces = len(self.faces)
+        return _EdgeRows(*(np.empty((3, n_faces)) for _ in range(3)), done=np.zeros(n_faces, dtype=bool))
+
+    def _fill_edge_rows(self, rows: "_EdgeRows", todo: np.ndarray | None) -> None:
+        """Compute the rows of faces ``todo`` (every face when None) into ``rows``."""
         from .kernels import corners_soa, inverse_or_zero
         from .normals import TABLE_BATCH
 
         n, ft = self.vertex_normals_t, self.faces_t
-        angle, versine, inv_sin = (np.empty((3, ft.shape[1])) for _ in range(3))
-        for lo in range(0, ft.shape[1], TABLE_BATCH):                # bounded temporaries
-            sl = slice(lo, lo + TABLE_BATCH)
+        count = ft.shape[1] if todo is None else todo.size
+        for lo in range(0, count, TABLE_BATCH):                      # bounded temporaries
+            sl = slice(lo, min(lo + TABLE_BATCH, count)) if todo is None else todo[lo:lo + TABLE_BATCH]
             c = corners_soa(n, ft, sl)
             for k, (i, j) in enumerate(((1, 2), (0, 2), (0, 1))):    # the pair opposite corner k
                 # d2 = |P - R|^2, s2 = |P + R|^2 and m = d2 + s2 (4 for unit P, R); with
@@ -143,16 +194,25 @@ class Mesh:
                 m = d2 + s2
                 m = inverse_or_zero(m)                        # 0 only for zero normals: theta = 0
                 d, s = np.sqrt(d2), np.sqrt(s2)
-                angle[k, sl] = np.arctan2(d, s)
-                angle[k, sl] *= 2.0
+                angle = np.arctan2(d, s)
+                angle *= 2.0
+                rows.angle[k, sl] = angle
+                if angle.size:
+                    rows.max_angle = max(rows.max_angle, float(angle.max()))
                 d2 *= m
                 d2 *= 2.0
-                versine[k, sl] = d2
+                rows.versine[k, sl] = d2
                 d *= s
                 d *= 2.0
                 d *= m                                       # sin theta
-                inv_sin[k, sl] = inverse_or_zero(d)
-        return EdgeTables(angle, versine, inv_sin, float(angle.max(initial=0.0)))
+                rows.inv_sin[k, sl] = inverse_or_zero(d)
+        if todo is None:
+            rows.done[:] = True
+            rows.n_done = ft.shape[1]
+        else:
+            rows.done[todo] = True
+            rows.n_done += todo.size
+        rows.complete = rows.n_done == ft.shape[1]
 
     @property
     def edge_angles(self) -> np.ndarray:

@@ -259,6 +259,7 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
     why = {"vertex-light": "Gouraud's vertex intensities, for ",
            "vertex-dot-light": "N.L at the vertices: Duff's numerator (Phong) and the slerp's edge ends, for ",
            "runs": "G-buffer runs (one face, one row), set up once and expanded along the row, for ",
+           "edge-angles": "corner-normal angles of the faces drawn (each face's once per mesh), for ",
            "weights": "per-pixel barycentric weights, for "}
     for n in ("runs", "weights", "edge-angles", "vertex-light", "vertex-dot-light"):
         if n in needs:
@@ -426,12 +427,15 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     if "weights" in needs:
         with clock("weights"):
             gbuf.weights
+    tables = None
     if "edge-angles" in needs:
         with clock("edge-angles"):
-            mesh.edge_tables
+            # the rows of the faces drawn: a fresh mesh's first frame computes no others
+            tables = mesh.edge_tables_for(gbuf.runs.face)
     with clock("vertex-light"):
         vlight = mesh.vertex_normals @ light if needs & {"vertex-light", "vertex-dot-light"} else None
-    ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals)
+    ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals,
+                       edge_tables=tables)
     results, mode_times = {}, {}
     for m in modes:
         t0 = time.perf_counter()

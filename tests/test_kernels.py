@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -133,6 +134,37 @@ def test_slerp_near_antiparallel_is_unit_and_finite(a, b, log_eps, t):
     assert np.all(np.isfinite(q))
     assert abs(np.linalg.norm(q) - 1) < 1e-14
     np.testing.assert_allclose(slerp(p[None], r[None], np.array([0.0]), fb)[0][0], p, atol=1e-12)
+
+
+def test_edge_tables_for_some_faces_fill_those_rows_against_closed_forms():
+    """``Mesh.edge_tables_for`` computes the rows asked for (here in two overlapping rounds,
+    with repeats), each against the closed form of a face whose vertex normals are theta
+    apart; ``max_angle`` is the largest theta among the rows computed so far; and asking
+    for every face afterwards fills the rest."""
+    from meshshade.mesh import Mesh
+
+    rng = np.random.default_rng(3)
+    thetas = rng.uniform(0.0, 3.0, size=40)
+    k = len(thetas)
+    normals = np.concatenate([np.tile([1.0, 0.0, 0.0], (k, 1)),
+                              np.stack([np.cos(thetas), np.sin(thetas), np.zeros(k)], axis=1),
+                              np.tile([0.0, 0.0, 1.0], (k, 1))])
+    faces = np.stack([np.arange(k), np.arange(k) + k, np.arange(k) + 2 * k], axis=1)
+    mesh = Mesh(rng.normal(size=(3 * k, 3)), faces, normals)
+    seen = np.zeros(k, dtype=bool)
+    for ask in (np.array([5, 3, 5, 17, 3]), np.arange(10, 25)):
+        t = mesh.edge_tables_for(ask)
+        seen[ask] = True
+        np.testing.assert_allclose(t.angle[2, ask], thetas[ask], rtol=1e-13, atol=0)
+        np.testing.assert_allclose(t.versine[2, ask], 2 * np.sin(thetas[ask] / 2) ** 2, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(t.inv_sin[2, ask] * np.sin(thetas[ask]), 1.0, rtol=1e-12)
+        np.testing.assert_allclose(t.angle[:2, ask], math.pi / 2, rtol=1e-15)
+        assert t.max_angle == pytest.approx(max(thetas[seen].max(), math.pi / 2), rel=1e-13)
+    full = mesh.edge_tables
+    np.testing.assert_allclose(full.angle[2], thetas, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(full.versine[2], 2 * np.sin(thetas / 2) ** 2, rtol=1e-12, atol=0)
+    assert full.max_angle == pytest.approx(max(thetas.max(), math.pi / 2), rel=1e-13)
+    assert mesh.edge_tables_for(np.arange(k)).max_angle == full.max_angle
 
 
 def test_edge_tables_against_closed_forms():

@@ -146,6 +146,23 @@ def test_only_requested_modes_are_shaded():
     assert "weights" in [s.name for s in r.plan] and "weights" in vars(r.gbuffer)
 
 
+def test_a_fresh_mesh_computes_edge_tables_only_for_the_faces_it_draws():
+    from assets_gen import Sphere
+    from meshshade.camera import frame_camera
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import DEFAULT_LIGHT, shade_mesh
+
+    m = Sphere(1.0).tessellate(64)
+    mesh = Mesh(np.asarray(m.vertices), np.asarray(m.faces), np.asarray(m.vertex_normals))
+    out = shade_mesh(mesh, frame_camera(np.zeros(3), 1.0, (96, 96)), DEFAULT_LIGHT, ("slerp",))
+    drawn = np.unique(out.gbuffer.runs.face)
+    rows = mesh._edge_rows
+    assert rows.n_done == drawn.size < len(mesh.faces) / 2      # culled: under half the faces
+    assert np.array_equal(np.flatnonzero(rows.done), drawn)
+    mesh.edge_tables                                            # asking for all fills the rest
+    assert rows.complete and rows.done.all()
+
+
 def test_registry_drives_mode_names():
     assert resolve_modes("all") == tuple(MODES)
     with pytest.raises(ValueError, match="unknown shading mode 'foo'; expected 'all' or any of flat"):

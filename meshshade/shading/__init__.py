@@ -57,12 +57,16 @@ class ShadeContext:
     want_normals : bool
         Also compute per-pixel normals (for normal-error scores and the
         G-buffer file); images alone never need them.
+    edge_tables : meshshade.mesh.EdgeTables or None
+        The mesh's edge tables with at least the rows of the faces drawn (the pipeline's
+        ``edge-angles`` stage); a pass given None uses ``mesh.edge_tables``, every row.
     """
 
     light: object
     mesh: object
     vertex_light: object = None
     want_normals: bool = False
+    edge_tables: object = None
 
     @property
     def vertex_normals(self):

@@ -464,7 +464,7 @@ def _slerp_chunk(gbuf, ctx, c, out):
     # per-mesh pair tables (3, F) are indexed by the corner opposite the pair: M for the
     # long edge, B for T->M and T for M->B
     i_long, i_short = iM, select_int(upper, iB, iT)
-    tables = mesh.edge_tables
+    tables = mesh.edge_tables if ctx.edge_tables is None else ctx.edge_tables
     ang, ver_e, isin_e = tables.angle.ravel(), tables.versine.ravel(), tables.inv_sin.ravel()
     th_long, th_short = ang[i_long], ang[i_short]
     h_tb, h_tm, h_mb = ver_e[i_long], ver_e[iB], ver_e[iT]      # pairs opposite M, B, T
