@@ -124,28 +124,37 @@ def write_error_images(out_dir: Path, errors: dict, surface_mask: np.ndarray, mi
     and a colour bar on each image shows it. Background is dark grey. Pixels covered by
     only one of the mesh and the true surface (the silhouette mismatch, an
     O(1) error of coverage rather than of shading) are drawn magenta.
+
+    One figure serves every mode: each mode's errors are colour-mapped to RGBA here and
+    swapped into the same image, so matplotlib neither rebuilds the axes and colour bar
+    nor renormalises a masked array per mode (half the time for six modes, with the same
+    pixels in the PNGs).
     """
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
     from matplotlib.colors import PowerNorm
 
     vmax = max((float(np.max(e[surface_mask])) if surface_mask.any() else 0.0) for e in errors.values())
     vmax = vmax if vmax > 0 else 1e-12
-    written = []
+    norm, cmap = PowerNorm(0.5, vmin=0.0, vmax=vmax), colormaps["inferno"]
     h, w = surface_mask.shape
+    fig = new_figure(6.4, 6.4 * h / w * 0.85 + 0.6)
+    ax = fig.add_axes((0.03, 0.08, 0.78, 0.84))
+    ax.set_facecolor("0.25")                      # shows through the transparent background
+    ax.set_xticks([])
+    ax.set_yticks([])
+    im = ax.imshow(np.zeros((h, w, 4), dtype=np.uint8), interpolation="nearest")
+    title = ax.set_title("", fontsize=9)
+    cax = fig.add_axes((0.84, 0.08, 0.04, 0.84))
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax,
+                 label="|error|, linear intensity (scale shared by all modes)")
+    written = []
     for name, err in errors.items():
-        fig = new_figure(6.4, 6.4 * h / w * 0.85 + 0.6)
-        ax = fig.add_axes((0.03, 0.08, 0.78, 0.84))
-        img = np.ma.masked_where(~surface_mask, err)
-        ax.set_facecolor("0.25")
-        im = ax.imshow(img, cmap="inferno", norm=PowerNorm(0.5, vmin=0.0, vmax=vmax), interpolation="nearest")
-        if mismatch.any():
-            overlay = np.zeros((h, w, 4))
-            overlay[mismatch] = (1.0, 0.0, 1.0, 1.0)
-            ax.imshow(overlay, interpolation="nearest")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_title(f"|{name} - reference|  (magenta: silhouette mismatch)", fontsize=9)
-        cax = fig.add_axes((0.84, 0.08, 0.04, 0.84))
-        fig.colorbar(im, cax=cax, label="|error|, linear intensity (scale shared by all modes)")
+        rgba = cmap(norm(err), bytes=True)
+        rgba[~surface_mask, 3] = 0
+        rgba[mismatch] = (255, 0, 255, 255)
+        im.set_data(rgba)
+        title.set_text(f"|{name} - reference|  (magenta: silhouette mismatch)")
         path = out_dir / f"error_{name}.png"
         with _atomic(path) as tmp:
             fig.savefig(tmp, format="png")

@@ -145,3 +145,28 @@ def test_perspective_behind_camera_is_refused(tmp_path):
                                   "--out", str(tmp_path)])
     assert r.exit_code == 2
     assert "behind the perspective camera's near plane" in r.stderr
+
+
+def test_error_images_colour_by_the_shared_square_root_scale(tmp_path):
+    # two modes on one scale: "a" is 0.25 of the largest error over the surface, so its
+    # centre takes inferno at sqrt(0.25) = 0.5; the background is dark grey and the
+    # silhouette mismatch magenta, read back from the PNG that was written
+    from matplotlib import colormaps
+
+    from meshshade.output import write_error_images
+
+    h = w = 64
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = (xx - 31.5) ** 2 + (yy - 31.5) ** 2
+    surface = r2 < 20 ** 2
+    mismatch = (r2 >= 20 ** 2) & (r2 < 23 ** 2)
+    errors = {"a": np.full((h, w), 0.02), "b": np.where(surface, 0.08, 5.0)}
+    assert write_error_images(tmp_path, errors, surface, mismatch) == ["error_a.png", "error_b.png"]
+    img = oiio.ImageBuf(str(tmp_path / "error_a.png")).get_pixels(oiio.FLOAT)   # (H, W, 4)
+    H, W = img.shape[:2]
+    centre = img[H // 2, int(0.42 * W), :3]              # the axes' centre, (0.03 + 0.78 / 2) of the width
+    np.testing.assert_allclose(centre, colormaps["inferno"](0.5)[:3], atol=1.5 / 255)
+    corner = img[int(0.5 * H) - int(0.40 * H), int(0.42 * W) - int(0.36 * W), :3]   # inside the axes, off the disc
+    np.testing.assert_allclose(corner, 0.25, atol=1.5 / 255)
+    magenta = np.all(np.abs(img[..., :3] - [1.0, 0.0, 1.0]) < 2 / 255, axis=-1)
+    assert magenta.sum() > 100
