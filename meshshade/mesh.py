@@ -34,8 +34,9 @@ class EdgeTables:
         1 / sin theta, and 0 where theta = 0 (equal normals, where slerp is exact with
         c0 = 1, c1 = 0).
     max_angle : float
-        The largest theta (0 for a mesh without faces): a pass can skip per-pixel tests
-        for nearly antiparallel pairs that the mesh does not have.
+        The largest theta among the rows computed (every row for ``Mesh.edge_tables``; at
+        least the faces asked for from ``Mesh.edge_tables_for``; 0 for none): a pass can
+        skip per-run tests for nearly antiparallel pairs that none of its faces has.
     """
 
     angle: np.ndarray

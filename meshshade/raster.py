@@ -49,6 +49,12 @@ FACE_BATCH = 1 << 13
 #: per pixel), so coarser meshes keep 2^13.
 FINE_FACES_PER_PIXEL = 0.5
 FINE_FACE_BATCH = 1 << 14
+#: Spans per sub-batch of a face batch (whole faces; see ``fragments``).
+SPAN_BATCH = 1 << 17
+#: Raster coordinates up to this size keep the span-end estimates within ~2^-12 px of the
+#: crossings, so one edge function per span end decides it; a frame with a corner further
+#: out evaluates two per end, which tolerates estimates up to a pixel off.
+NEAR_COORDINATE = 2.0 ** 40
 #: Mean run length above which per-run values are expanded with ``np.repeat``
 #: rather than gathered per pixel (``RunChunk.repeat``).
 _LONG_RUNS = 8
@@ -718,6 +724,9 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
     faces_t = setup.faces_t
     n_deg = n_cull = n_spans = n_frags = 0
     batch = FINE_FACE_BATCH if len(faces) >= FINE_FACES_PER_PIXEL * width * height else FACE_BATCH
+    # every corner within NEAR_COORDINATE px (a NaN makes both tests false: its faces draw
+    # nothing anyway; inf is far)
+    near = not (xy.size and (xy.max() > NEAR_COORDINATE or xy.min() < -NEAR_COORDINATE))
     for start in range(0, len(faces), batch):
         stop = min(start + batch, len(faces))
         x, y = setup.corners(slice(start, stop))
@@ -784,100 +793,138 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         thin = sq > THIN_FACE * np.abs(den)
         if thin.any():
             setup.thin.append(gid[thin])
-        # ---- spans: one per (triangle, row)
-        s_tri = np.repeat(np.arange(n_f), rows)
-        first = np.cumsum(rows) - rows
-        s_row = np.repeat(j0 - first, rows)
-        s_row += np.arange(total_rows)
-        yc = s_row + 0.5
-        # the short edge of the span's half: T->M (edge 1) above M, M->B (edge 2) below
-        short = (yc >= yM[s_tri]).astype(np.intp)
-        short += 1
-        short *= n_f
-        short += s_tri
-        ll = long_left[s_tri]
-        e_left = select_int(ll, s_tri, short)
-        e_right = s_tri + short                              # the other one
-        e_right -= e_left
-        Lax, Lay, Ldx, Ldy = (t[e_left] for t in edges)
-        Rax, Ray, Rdx, Rdy = (t[e_right] for t in edges)
-        # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations as
-        # ``_edge`` (so shared edges agree bit for bit); their row term (p_y - a_y) d_x also
-        # gives the estimate of the edge's x at the row, a_x + row term / d_y. Every edge a
-        # span takes has d_y > 0 (the row centre lies in its y range [a_y, b_y)) and finite
-        # d (above), so the estimate is finite, or infinite where the quotient overflows,
-        # and then clipped below
-        cL = yc - Lay
-        cL *= Ldx
-        cR = yc - Ray
-        cR *= Rdx
-        with np.errstate(over="ignore"):
-            xl = cL / Ldy
-            xl += Lax
-            xr = cR / Rdy
-            xr += Rax
-
-        # The estimates xl, xr are far closer than half a pixel to the true crossings, so only
-        # the pixel whose centre is nearest, floor(x), can be misjudged by them: one exact
-        # edge function there decides each end. Estimates outside the image are clipped to
-        # [-1, W + 1] first, so that pixel is never in the image unless the crossing is.
-        # first inside column: centre on or right of the left edge (E >= 0)
-        i0 = np.clip(xl, -1.0, width + 1.0, out=xl)
-        np.floor(i0, out=i0)
-        i0 += _edge_on_row(i0, 0.5, Lax, Ldy, cL) < 0              # pixel floor(xl) is outside
-        # first outside column: centre on or right of the right edge (E >= 0)
-        i1 = np.clip(xr, -1.0, width + 1.0, out=xr)
-        np.floor(i1, out=i1)
-        i1 += _edge_on_row(i1, 0.5, Rax, Rdy, cR) < 0              # pixel floor(xr) is inside
-        i0 = np.clip(i0, 0, width).astype(np.intp)
-        i1 = np.clip(i1, 0, width).astype(np.intp)
-        cols = np.maximum(i1 - i0, 0)
-        n_spans += total_rows
-        # ---- fragments, in bounded batches of spans
-        ends = np.cumsum(cols)
-        n_total = int(ends[-1])
-        n_frags += n_total
-        if n_total == 0:
-            continue
-        s_face = gid[s_tri]
-        # depth at each span's first pixel centre, relative to vertex 0:
-        # d0 + gx (x - x0) + gy (y - y0)
-        s_gx = gx[s_tri]
-        s_d0 = i0 + 0.5
-        s_d0 -= x[0][s_tri]
-        s_d0 *= s_gx
-        s_d0 += d[0][s_tri]
-        dy0 = yc - y[0][s_tri]
-        dy0 *= gy[s_tri]
-        s_d0 += dy0
-        s_pix0 = s_row * width + i0
-        bounds = [0, len(cols)]
-        if n_total > FRAGMENT_BATCH:
-            cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
-            bounds = np.unique(np.concatenate([[0], cut, [len(cols)]])).tolist()
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            c = cols[a:b]
-            before = int(ends[a - 1]) if a else 0
-            k = int(ends[b - 1]) - before
-            if k == 0:
+        # spans in sub-batches of whole faces, at most ``SPAN_BATCH`` spans each unless one face
+        # has more rows: tall faces (a fine cylinder's sides) would otherwise make the span
+        # temporaries of one face batch hundreds of MB
+        # (each sub-batch has under SPAN_BATCH + H spans)
+        cuts = [0, n_f]
+        if total_rows > SPAN_BATCH:
+            cut = np.searchsorted(np.cumsum(rows), np.arange(SPAN_BATCH, total_rows, SPAN_BATCH), side="right")
+            cuts = np.unique(np.concatenate([[0], cut, [n_f]])).tolist()
+        for f0, f1 in zip(cuts[:-1], cuts[1:]):
+            # ---- spans: one per (triangle, row), for faces f0..f1 of the batch at a time
+            s_tri = np.repeat(np.arange(f0, f1), rows[f0:f1])
+            if s_tri.size == 0:                     # only faces dropped above
                 continue
-            # fragment j of span i sits at offset j - first[i]; repeat per-span
-            # values once each instead of gathering per fragment (PERFORMANCE.md)
-            first = ends[a:b] - c
-            if before:
-                first -= before
-            span = _spread_index(c)
+            first = np.cumsum(rows[f0:f1]) - rows[f0:f1]
+            s_row = np.repeat(j0[f0:f1] - first, rows[f0:f1])
+            s_row += np.arange(s_tri.size)
+            yc = s_row + 0.5
+            # the short edge of the span's half: T->M (edge 1) above M, M->B (edge 2) below
+            short = (yc >= yM[s_tri]).astype(np.intp)
+            short += 1
+            short *= n_f
+            short += s_tri
+            ll = long_left[s_tri]
+            e_left = select_int(ll, s_tri, short)
+            e_right = s_tri + short                              # the other one
+            e_right -= e_left
+            Lax, Lay, Ldx, Ldy = (t[e_left] for t in edges)
+            Rax, Ray, Rdx, Rdy = (t[e_right] for t in edges)
+            # edge functions E(p) = (p_x - a_x) d_y - (p_y - a_y) d_x, the same operations as
+            # ``_edge`` (so shared edges agree bit for bit); each span end is fixed by evaluating
+            # them next to an estimate of the edge's x at the row. Estimates outside the image are
+            # clipped to [-1, W + 1] first, so the pixels evaluated are never in the image unless
+            # the crossing is.
+            cL = yc - Lay
+            cR = yc - Ray
+            if near:
+                # The row term (p_y - a_y) d_x over d_y gives the estimate, a_x + row term / d_y,
+                # within ~2^-52 |x| of the crossing, far under half a pixel here (corners within
+                # ``NEAR_COORDINATE`` px), so only the pixel whose centre is nearest, floor(x),
+                # can be misjudged: one exact edge function there decides each end. Every edge a
+                # span takes has d_y > 0 (the row centre lies in its y range [a_y, b_y)) and
+                # finite d (above), and the row term cannot overflow at these coordinates.
+                cL *= Ldx
+                cR *= Rdx
+                xl = cL / Ldy
+                xl += Lax
+                xr = cR / Rdy
+                xr += Rax
+                # first inside column: centre on or right of the left edge (E >= 0)
+                i0 = np.clip(xl, -1.0, width + 1.0, out=xl)
+                np.floor(i0, out=i0)
+                i0 += _edge_on_row(i0, 0.5, Lax, Ldy, cL) < 0          # pixel floor(xl) is outside
+                # first outside column: centre on or right of the right edge (E >= 0)
+                i1 = np.clip(xr, -1.0, width + 1.0, out=xr)
+                np.floor(i1, out=i1)
+                i1 += _edge_on_row(i1, 0.5, Rax, Rdy, cR) < 0          # pixel floor(xr) is inside
+            else:
+                # corners far outside the image: the estimate, from the slope, can be a pixel or
+                # more off, so the two pixels either side of ceil(x - 1/2) are evaluated (found by
+                # review: one evaluation at floor(x) missed a crossing 0.502 px from its estimate
+                # with a corner 2^51.8 px away, and a row term that overflowed near 1e160 px
+                # covered 48 pixels of a face that covers one)
+                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                    xl = cL * (Ldx / Ldy)
+                    xl += Lax
+                    xr = cR * (Rdx / Rdy)
+                    xr += Rax
+                    for est in (xl, xr):            # 0 * inf from an overflowing slope
+                        if np.isnan(est).any():
+                            est[np.isnan(est)] = 0.0
+                    cL *= Ldx
+                    cR *= Rdx
+                i0 = np.clip(xl, -1.0, width + 1.0, out=xl)
+                i0 -= 0.5
+                np.ceil(i0, out=i0)
+                with np.errstate(invalid="ignore", over="ignore"):
+                    i0 -= _edge_on_row(i0, -0.5, Lax, Ldy, cL) >= 0    # pixel i0-1 is inside too
+                    i0 += _edge_on_row(i0, 0.5, Lax, Ldy, cL) < 0      # pixel i0 is outside
+                    i1 = np.clip(xr, -1.0, width + 1.0, out=xr)
+                    i1 -= 0.5
+                    np.ceil(i1, out=i1)
+                    i1 += _edge_on_row(i1, 0.5, Rax, Rdy, cR) < 0      # pixel i1 is still inside
+                    i1 -= _edge_on_row(i1, -0.5, Rax, Rdy, cR) >= 0    # pixel i1-1 is outside
+            i0 = np.clip(i0, 0, width).astype(np.intp)
+            i1 = np.clip(i1, 0, width).astype(np.intp)
+            cols = np.maximum(i1 - i0, 0)
+            n_spans += s_tri.size
+            # ---- fragments, in bounded batches of spans
+            ends = np.cumsum(cols)
+            n_total = int(ends[-1])
+            n_frags += n_total
+            if n_total == 0:
+                continue
+            s_face = gid[s_tri]
+            # depth at each span's first pixel centre, relative to vertex 0:
+            # d0 + gx (x - x0) + gy (y - y0)
+            s_gx = gx[s_tri]
+            s_d0 = i0 + 0.5
+            s_d0 -= x[0][s_tri]
+            s_d0 *= s_gx
+            s_d0 += d[0][s_tri]
+            dy0 = yc - y[0][s_tri]
+            dy0 *= gy[s_tri]
+            s_d0 += dy0
+            s_pix0 = s_row * width + i0
+            bounds = [0, len(cols)]
+            if n_total > FRAGMENT_BATCH:
+                cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
+                bounds = np.unique(np.concatenate([[0], cut, [len(cols)]])).tolist()
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                c = cols[a:b]
+                before = int(ends[a - 1]) if a else 0
+                k = int(ends[b - 1]) - before
+                if k == 0:
+                    continue
+                # fragment j of span i sits at offset j - first[i]; repeat per-span
+                # values once each instead of gathering per fragment (PERFORMANCE.md)
+                first = ends[a:b] - c
+                if before:
+                    first -= before
+                span = _spread_index(c)
 
-            def spread(v):
-                return _spread(v, c, span)
-            pix = spread(s_pix0[a:b] - first)
-            pix += np.arange(k, dtype=np.intp)
-            # the same float64 products as an integer ramp would give (k < 2^53), without
-            # converting integers per fragment
-            dep = spread(s_gx[a:b])
-            dep *= np.arange(k, dtype=np.float64)
-            dep += spread(s_d0[a:b] - s_gx[a:b] * first)
-            yield pix, spread(s_face[a:b]), dep
+                def spread(v):
+                    return _spread(v, c, span)
+                pix = spread(s_pix0[a:b] - first)
+                pix += np.arange(k, dtype=np.intp)
+                # the same float64 products as an integer ramp would give (k < 2^53), without
+                # converting integers per fragment
+                dep = spread(s_gx[a:b])
+                dep *= np.arange(k, dtype=np.float64)
+                dep += spread(s_d0[a:b] - s_gx[a:b] * first)
+                yield pix, spread(s_face[a:b]), dep
     yield RasterStats(faces_in=len(faces), faces_degenerate=n_deg, faces_culled=n_cull,
                       spans=n_spans, fragments=n_frags)
 

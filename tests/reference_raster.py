@@ -7,6 +7,8 @@ Only meant for tiny images.
 Conventions: x to the right, y DOWN, in pixels; pixel (row j, column i) has
 its centre at (i + 0.5, j + 0.5); images are shaped (H, W).
 """
+from fractions import Fraction
+
 import numpy as np
 from scipy.spatial import Delaunay
 
@@ -207,3 +209,44 @@ def random_planar_triangulation(rng, width, height, n_points):
     xy = np.concatenate([corners, inner])
     faces = Delaunay(xy).simplices.astype(np.int64)
     return xy, np.full(len(xy), 0.5), faces
+
+
+def exact_rasterize(xy, depth, faces, width, height, cull_back=False):
+    """``slow_rasterize`` in exact rational arithmetic: the same top-left rule, with every edge
+    function evaluated on ``Fraction``s, so no coordinate is too large. Only for faces of one
+    depth each (the depth of their first corner is used), and small images: it is slow."""
+    face_id = np.full((height, width), -1, dtype=np.int64)
+    zbuf = np.full((height, width), np.inf)
+    for f, tri in enumerate(faces):
+        v = [(Fraction(float(xy[i, 0])), Fraction(float(xy[i, 1]))) for i in tri]
+        if not all(np.isfinite(xy[tri]).ravel()):
+            continue
+        (x0, y0), (x1, y1), (x2, y2) = v
+        d = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+        if d == 0 or (cull_back and d > 0):
+            continue
+        if d < 0:
+            v = [v[0], v[2], v[1]]
+        xs = [float(p[0]) for p in v]; ys = [float(p[1]) for p in v]
+        i0 = int(np.clip(np.floor(min(xs) - 1), 0, width)); i1 = int(np.clip(np.ceil(max(xs) + 1), 0, width))
+        j0 = int(np.clip(np.floor(min(ys) - 1), 0, height)); j1 = int(np.clip(np.ceil(max(ys) + 1), 0, height))
+        z = float(depth[tri[0]])
+        edges = []
+        for k in range(3):
+            (ax, ay), (bx, by) = v[k], v[(k + 1) % 3]
+            dx, dy = bx - ax, by - ay
+            edges.append((ax, ay, dx, dy, (dy == 0 and dx > 0) or dy < 0))
+        for j in range(j0, j1):
+            py = Fraction(2 * j + 1, 2)
+            for i in range(i0, i1):
+                px = Fraction(2 * i + 1, 2)
+                ok = True
+                for ax, ay, dx, dy, tl in edges:
+                    e = dx * (py - ay) - dy * (px - ax)
+                    if not (e >= 0 if tl else e > 0):
+                        ok = False
+                        break
+                if ok and z < zbuf[j, i]:
+                    zbuf[j, i] = z
+                    face_id[j, i] = f
+    return face_id

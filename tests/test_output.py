@@ -170,3 +170,6 @@ def test_error_images_colour_by_the_shared_square_root_scale(tmp_path):
     np.testing.assert_allclose(corner, 0.25, atol=1.5 / 255)
     magenta = np.all(np.abs(img[..., :3] - [1.0, 0.0, 1.0]) < 2 / 255, axis=-1)
     assert magenta.sum() > 100
+    # and each mode's file shows that mode: "b" is the largest error, the top of the ramp
+    img_b = oiio.ImageBuf(str(tmp_path / "error_b.png")).get_pixels(oiio.FLOAT)
+    np.testing.assert_allclose(img_b[H // 2, int(0.42 * W), :3], colormaps["inferno"](1.0)[:3], atol=1.5 / 255)

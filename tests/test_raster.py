@@ -7,7 +7,7 @@ from scipy.ndimage import binary_fill_holes
 from scipy.spatial import ConvexHull
 
 from meshshade.raster import RasterStats, fragments, rasterize
-from reference_raster import random_dyadic_mesh, random_planar_triangulation, slow_rasterize
+from reference_raster import exact_rasterize, random_dyadic_mesh, random_planar_triangulation, slow_rasterize
 
 
 def _raster(xy, depth, faces, w, h, cull=False):
@@ -53,6 +53,98 @@ def test_far_corners_match_slow_reference_face_for_face(scale_log2, cull):
         mismatch = np.argwhere(fast != slow)
         assert mismatch.size == 0, f"seed {seed}: {len(mismatch)} pixels differ, first at {mismatch[:5].tolist()}"
     assert far_pixels > 500, f"expected faces with far corners to win many pixels, got {far_pixels}"
+
+
+def test_corners_beyond_the_near_range_match_the_exact_rasterizer():
+    # found by review: a corner 2^51.8 px out puts the span-end estimate 0.502 px from the
+    # crossing on row 4, so one edge function at floor(x) drew pixel (4, 10), which the exact
+    # rational rasterizer (and the slow reference) leave empty; such frames evaluate two
+    xy = np.array([[3953112871722491.0, -697783489151306.0], [2.0, 6.0], [13.0, 3.5]])
+    depth = np.full(3, 0.5)
+    faces = np.array([[0, 1, 2]])
+    fast = _raster(xy, depth, faces, 16, 16).face_id
+    np.testing.assert_array_equal(fast, exact_rasterize(xy, depth, faces, 16, 16))
+    assert np.count_nonzero(fast >= 0) == 5
+
+
+def test_an_overflowing_row_term_does_not_over_cover():
+    # found by review: near 1e160 px the row term (p_y - a_y) d_x overflows although d is
+    # finite, and the one-evaluation estimate then drew 48 pixels of a face the exact
+    # rasterizer gives one; float64 cannot find that pixel, but it must not invent others
+    xy = np.array([[3.0, 2.0], [-1e160, -1.3e160], [9.0, 10.0]])
+    depth = np.full(3, 0.5)
+    faces = np.array([[0, 1, 2]])
+    with np.errstate(over="ignore", invalid="ignore"):      # the overflow is the input
+        fast = _raster(xy, depth, faces, 12, 12).face_id
+        slow = slow_rasterize(xy, depth, faces, 12, 12)
+    exact = exact_rasterize(xy, depth, faces, 12, 12)
+    assert not np.any((fast >= 0) & (exact < 0))
+    np.testing.assert_array_equal(fast, slow)
+
+
+# one corner 2^40 to 2^52 px out: the span-end estimates are off by up to about a pixel,
+# and each of these needs a different one of the far path's four edge-function fix-ups
+# (found by searching for scenes where dropping each one breaks agreement with the exact
+# rasterizer; the slow reference agrees with it on all of them)
+_FAR_CORNER_SCENES = [
+    [[-2249092684158276.0, -4337605936742054.0], [6.5, 7.5], [15.5, 1.5]],
+    [[-1971656545072954.0, -1864242959085906.0], [4.5, 4.5], [4.0, 2.5]],
+    [[2099647667979941.0, -586265616847433.0], [6.5, 13.0], [4.0, 4.5]],
+    [[44466374325783.0, -662467603484614.0], [12.5, 5.5], [11.0, 9.0]],
+    [[155178450110410.0, -999822763802024.0], [7.5, 14.5], [3.0, 15.5]],
+    [[-668001310542466.0, -1706908698327572.0], [5.5, 5.0], [2.0, 0.0]],
+    [[-1325231584580666.0, -1304223860693696.0], [5.5, 13.5], [7.0, 8.0]],
+]
+
+
+@pytest.mark.parametrize("corners", _FAR_CORNER_SCENES)
+def test_far_corner_span_ends_match_the_exact_rasterizer(corners):
+    xy = np.array(corners)
+    depth = np.full(3, 0.5)
+    faces = np.array([[0, 1, 2]])
+    with np.errstate(over="ignore", invalid="ignore"):
+        fast = _raster(xy, depth, faces, 16, 16).face_id
+    exact = exact_rasterize(xy, depth, faces, 16, 16)
+    assert np.any(exact >= 0)
+    np.testing.assert_array_equal(fast, exact)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_two_evaluation_span_ends_match_the_exact_rasterizer(seed, monkeypatch):
+    # the far-corner path (two edge functions per span end), forced on ordinary scenes whose
+    # half-pixel grid puts centres on edges: the exact rational rasterizer is the reference
+    import meshshade.raster as raster
+
+    monkeypatch.setattr(raster, "NEAR_COORDINATE", 0.0)
+    rng = np.random.default_rng(700 + seed)
+    xy, depth, faces = random_dyadic_mesh(rng, 21, 17, n_triangles=30)
+    xy = np.round(xy * 2) / 2
+    depth = np.repeat(depth[0::3], 3)                        # one depth per face
+    for cull in (False, True):
+        np.testing.assert_array_equal(_raster(xy, depth, faces, 21, 17, cull).face_id,
+                                      exact_rasterize(xy, depth, faces, 21, 17, cull_back=cull))
+
+
+def test_tall_faces_are_split_into_span_sub_batches(monkeypatch):
+    # 60 triangles spanning the image's height: with at most 50 spans per sub-batch no
+    # span array may exceed 50 + H, and the image is the same as in one batch
+    import meshshade.raster as raster
+
+    rng = np.random.default_rng(5)
+    w, h = 40, 30
+    x0 = rng.uniform(0, w, 60)
+    xy = np.stack([np.stack([x0, np.full(60, -1.0)], 1), np.stack([x0 + 0.7, np.full(60, h + 1.0)], 1),
+                   np.stack([x0 + rng.uniform(-1, 1, 60), rng.uniform(0, h, 60)], 1)], 1).reshape(-1, 2)
+    depth = np.repeat(rng.permutation(60) / 64 + 0.01, 3)
+    faces = np.arange(180).reshape(60, 3)
+    whole = _raster(xy, depth, faces, w, h).face_id
+    sizes = []
+    edge_on_row = raster._edge_on_row
+    monkeypatch.setattr(raster, "_edge_on_row", lambda col, *a: sizes.append(col.size) or edge_on_row(col, *a))
+    monkeypatch.setattr(raster, "SPAN_BATCH", 50)
+    np.testing.assert_array_equal(_raster(xy, depth, faces, w, h).face_id, whole)
+    assert len(sizes) > 2 * 10 and max(sizes) <= 50 + h, (len(sizes), max(sizes))
+    np.testing.assert_array_equal(whole, slow_rasterize(xy, depth, faces, w, h))
 
 
 def test_ties_on_shared_edges_follow_top_left_rule():
@@ -200,6 +292,12 @@ def test_fine_meshes_take_the_fine_batches_and_give_the_same_image(monkeypatch):
     monkeypatch.setattr(raster, "FINE_FACE_BATCH", 9)
     np.testing.assert_array_equal(_raster(xy, depth, faces, 20, 15).face_id, whole)
     assert len(batches) == -(-200 // 9)                # the fine batch size was the one used
+    batches.clear()                                    # 0.17 faces per pixel: the coarse size
+    monkeypatch.setattr(raster, "FACE_BATCH", 11)
+    monkeypatch.setattr(raster, "FINE_FACE_BATCH", 10 ** 6)
+    np.testing.assert_array_equal(_raster(xy, depth, faces, 40, 30).face_id,
+                                  _raster(xy, depth, faces, 40, 30).face_id)
+    assert len(batches) == 2 * -(-200 // 11)
 
 
 @pytest.mark.parametrize("seed", range(6))
