@@ -53,7 +53,8 @@ FINE_FACE_BATCH = 1 << 14
 SPAN_BATCH = 1 << 17
 #: Raster coordinates up to this size keep the span-end estimates within ~2^-12 px of the
 #: crossings, so one edge function per span end decides it; a frame with a corner further
-#: out evaluates two per end, which tolerates estimates up to a pixel off.
+#: out evaluates two per end, which tolerates estimates up to a pixel off. (On 9 000 random
+#: triangles with one corner 2^40 to 2^52 px out, the two ways first disagreed from 2^50 px.)
 NEAR_COORDINATE = 2.0 ** 40
 #: Mean run length above which per-run values are expanded with ``np.repeat``
 #: rather than gathered per pixel (``RunChunk.repeat``).
