@@ -571,9 +571,10 @@ class GBuffer:
         if self.perspective:
             out /= self.perspective_q
         thin, run = self._thin
-        if thin.size:                                 # per pixel, with the clamped weights
-            w = self.weights_at(thin)
-            out[thin] = w[0] * corner[0][run] + w[1] * corner[1][run] + w[2] * corner[2][run]
+        for a in range(0, thin.size, RUN_CHUNK):     # per pixel, with the clamped weights
+            p, r = thin[a:a + RUN_CHUNK], run[a:a + RUN_CHUNK]
+            w = self.weights_at(p)
+            out[p] = w[0] * corner[0][r] + w[1] * corner[1][r] + w[2] * corner[2][r]
         return out
 
     def interpolate(self, values: np.ndarray) -> np.ndarray:

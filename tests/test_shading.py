@@ -416,11 +416,15 @@ def test_slerp_on_a_steep_sine_sheet_equals_the_explicit_normals(amplitude):
                                atol=1e-12, rtol=0)
 
 
-def test_thin_faces_shade_with_clamped_weights_on_every_path():
+@pytest.mark.parametrize("chunk", [None, 1])           # whole, or one pixel and run at a time
+def test_thin_faces_shade_with_clamped_weights_on_every_path(chunk, monkeypatch):
     """A triangle collinear in world space projects to a doubled area of ~1e-14 px^2 and is
     drawn (a fuzzing find): its plane weights at its own pixels came out as -0.125, and the
     run-based Gouraud and Phong passes extrapolated them while the explicit forms clamp.
-    Thin faces now go per pixel, so the fast passes equal the clamped weights' sums."""
+    Thin faces now go per pixel, so the fast passes equal the clamped weights' sums; in
+    chunks too (``RUN_CHUNK``, ``VECTOR_CHUNK``), down to one pixel each."""
+    import meshshade.raster as raster
+    import meshshade.shading.modes as modes
     from meshshade.camera import Camera
     from meshshade.mesh import Mesh
     from meshshade.pipeline import shade_mesh
@@ -439,6 +443,9 @@ def test_thin_faces_shade_with_clamped_weights_on_every_path():
                         [0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 0.6, 0.8]])
     light = np.array([-0.8060543365187094, -0.5297161118864475, -0.26396448129869216])
     mesh = Mesh(verts, np.array([[0, 1, 2], [3, 4, 5]]), normals)
+    if chunk:
+        monkeypatch.setattr(raster, "RUN_CHUNK", chunk)
+        monkeypatch.setattr(modes, "VECTOR_CHUNK", chunk)
     out = shade_mesh(mesh, cam, light, ("gouraud", "gouraud-signed", "phong"), may_cull=False, want_normals=True)
     g = out.gbuffer
     thin = g.face[g.thin_pixels]
@@ -452,13 +459,18 @@ def test_thin_faces_shade_with_clamped_weights_on_every_path():
         np.testing.assert_allclose(out.modes[m].values, ref, atol=1e-12, rtol=0, err_msg=m)
 
 
+@pytest.mark.parametrize("chunk", [None, 7])           # whole, or in chunks of 7 pixels and runs
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
-def test_per_pixel_path_of_thin_faces_equals_the_explicit_forms(projection, monkeypatch):
+def test_per_pixel_path_of_thin_faces_equals_the_explicit_forms(projection, chunk, monkeypatch):
     """With every face counted as thin, every pixel takes the thin-face path (per pixel, in
     ``GBuffer.interpolate_runs`` and Phong's hard pixels), in both projections."""
     import meshshade.raster as raster
+    import meshshade.shading.modes as modes
 
     monkeypatch.setattr(raster, "THIN_FACE", 0.0)
+    if chunk:
+        monkeypatch.setattr(raster, "RUN_CHUNK", chunk)
+        monkeypatch.setattr(modes, "VECTOR_CHUNK", chunk)
     r = render(RenderRequest(shape="sphere", facets=10, size=(40, 56), modes=("gouraud", "gouraud-signed", "phong"),
                              projection=projection, light=(-1.0, 0.4, 0.6), eye=(1.0, 2.0, 4.0), scores=False,
                              buffers=True))
