@@ -795,10 +795,9 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         thin = sq > THIN_FACE * np.abs(den)
         if thin.any():
             setup.thin.append(gid[thin])
-        # spans in sub-batches of whole faces, at most ``SPAN_BATCH`` spans each unless one face
-        # has more rows: tall faces (a fine cylinder's sides) would otherwise make the span
-        # temporaries of one face batch hundreds of MB
-        # (each sub-batch has under SPAN_BATCH + H spans)
+        # spans in sub-batches of whole faces, each with fewer than SPAN_BATCH + H spans: tall
+        # faces (a fine cylinder's sides) would otherwise make the span temporaries of one face
+        # batch hundreds of MB
         cuts = [0, n_f]
         if total_rows > SPAN_BATCH:
             cut = np.searchsorted(np.cumsum(rows), np.arange(SPAN_BATCH, total_rows, SPAN_BATCH), side="right")
