@@ -151,6 +151,13 @@ class Mesh:
         (so it is at least the largest angle among ``faces``).
         """
         rows = self._edge_rows
+        if faces is not None:
+            faces = np.asarray(faces)
+            if faces.ndim != 1 or not np.issubdtype(faces.dtype, np.integer):
+                raise ValueError(f"faces must be a 1-D array of face indices, got {faces.dtype} of shape {faces.shape}")
+            if faces.size and (faces.min() < 0 or faces.max() >= rows.done.size):
+                raise ValueError(f"face indices must lie in [0, {rows.done.size - 1}], "
+                                 f"got [{faces.min()}, {faces.max()}]")
         if not rows.complete:
             if faces is None:
                 todo = None if rows.n_done == 0 else np.flatnonzero(~rows.done)

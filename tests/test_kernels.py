@@ -165,6 +165,10 @@ def test_edge_tables_for_some_faces_fill_those_rows_against_closed_forms():
     np.testing.assert_allclose(full.versine[2], 2 * np.sin(thetas / 2) ** 2, rtol=1e-12, atol=0)
     assert full.max_angle == pytest.approx(max(thetas.max(), math.pi / 2), rel=1e-13)
     assert mesh.edge_tables_for(np.arange(k)).max_angle == full.max_angle
+    with pytest.raises(ValueError, match=r"must lie in \[0, 39\], got \[-1, 3\]"):
+        mesh.edge_tables_for(np.array([3, -1]))
+    with pytest.raises(ValueError, match="1-D array of face indices, got float64"):
+        mesh.edge_tables_for(np.array([1.0]))
 
 
 def test_edge_tables_against_closed_forms():
