@@ -59,7 +59,10 @@ class _EdgeRows:
     done: np.ndarray
     n_done: int = 0
     max_angle: float = 0.0
-    complete: bool = False
+
+    @property
+    def complete(self) -> bool:
+        return self.n_done == self.done.size
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,18 +161,16 @@ class Mesh:
             if faces.size and (faces.min() < 0 or faces.max() >= rows.done.size):
                 raise ValueError(f"face indices must lie in [0, {rows.done.size - 1}], "
                                  f"got [{faces.min()}, {faces.max()}]")
-        if not rows.complete:
-            if faces is None:
-                todo = None if rows.n_done == 0 else np.flatnonzero(~rows.done)
-            else:
-                missing = faces[~rows.done[faces]]
-                todo = None
-                if missing.size:
-                    mark = np.zeros(rows.done.size, dtype=bool)
-                    mark[missing] = True
-                    todo = np.flatnonzero(mark)
-            if faces is None or todo is not None:
-                self._fill_edge_rows(rows, todo)
+        if rows.complete:
+            pass
+        elif faces is None:                          # every row: by slices if none is done yet
+            self._fill_edge_rows(rows, None if rows.n_done == 0 else np.flatnonzero(~rows.done))
+        else:
+            missing = faces[~rows.done[faces]]
+            if missing.size:                         # each missing face once
+                mark = np.zeros(rows.done.size, dtype=bool)
+                mark[missing] = True
+                self._fill_edge_rows(rows, np.flatnonzero(mark))
         return EdgeTables(rows.angle, rows.versine, rows.inv_sin, rows.max_angle)
 
     @cached_property
@@ -220,7 +221,6 @@ class Mesh:
         else:
             rows.done[todo] = True
             rows.n_done += todo.size
-        rows.complete = rows.n_done == ft.shape[1]
 
     @property
     def edge_angles(self) -> np.ndarray:

@@ -625,6 +625,17 @@ def _spread(values: np.ndarray, counts: np.ndarray, index: np.ndarray | None) ->
     return np.repeat(values, counts) if index is None else values[index]
 
 
+def _cuts(ends: np.ndarray, budget: int) -> list[int]:
+    """Boundaries [0, ..., n] that split n consecutive items, whose running totals are
+    ``ends`` (n,) (a cumsum), into groups of about ``budget``: each group totals less than
+    ``budget`` plus its first item."""
+    n = ends.size
+    if n == 0 or ends[-1] <= budget:
+        return [0, n]
+    cut = np.searchsorted(ends, np.arange(budget, int(ends[-1]), budget))
+    return np.unique(np.concatenate([[0], cut, [n]])).tolist()
+
+
 def _face_setup(xy, faces_t) -> _FaceSetup:
     return _FaceSetup(np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), faces_t,
                       np.empty(faces_t.shape[1]), np.zeros((3, faces_t.shape[1]), dtype=np.int8))
@@ -798,16 +809,16 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
         # spans in sub-batches of whole faces, each with fewer than SPAN_BATCH + H spans: tall
         # faces (a fine cylinder's sides) would otherwise make the span temporaries of one face
         # batch hundreds of MB
-        cuts = [0, n_f]
-        if total_rows > SPAN_BATCH:
-            cut = np.searchsorted(np.cumsum(rows), np.arange(SPAN_BATCH, total_rows, SPAN_BATCH), side="right")
-            cuts = np.unique(np.concatenate([[0], cut, [n_f]])).tolist()
+        row_ends = np.cumsum(rows)
+        cuts = _cuts(row_ends, SPAN_BATCH)
         for f0, f1 in zip(cuts[:-1], cuts[1:]):
             # ---- spans: one per (triangle, row), for faces f0..f1 of the batch at a time
             s_tri = np.repeat(np.arange(f0, f1), rows[f0:f1])
             if s_tri.size == 0:                     # only faces dropped above
                 continue
-            first = np.cumsum(rows[f0:f1]) - rows[f0:f1]
+            first = row_ends[f0:f1] - rows[f0:f1]   # each face's first span, from f0's
+            if f0:
+                first -= row_ends[f0 - 1]
             s_row = np.repeat(j0[f0:f1] - first, rows[f0:f1])
             s_row += np.arange(s_tri.size)
             yc = s_row + 0.5
@@ -899,10 +910,7 @@ def fragments(xy: np.ndarray, depth01: np.ndarray, faces: np.ndarray, size, cull
             dy0 *= gy[s_tri]
             s_d0 += dy0
             s_pix0 = s_row * width + i0
-            bounds = [0, len(cols)]
-            if n_total > FRAGMENT_BATCH:
-                cut = np.searchsorted(ends, np.arange(FRAGMENT_BATCH, n_total, FRAGMENT_BATCH))
-                bounds = np.unique(np.concatenate([[0], cut, [len(cols)]])).tolist()
+            bounds = _cuts(ends, FRAGMENT_BATCH)
             for a, b in zip(bounds[:-1], bounds[1:]):
                 c = cols[a:b]
                 before = int(ends[a - 1]) if a else 0

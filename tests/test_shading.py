@@ -422,9 +422,8 @@ def test_thin_faces_shade_with_clamped_weights_on_every_path(chunk, monkeypatch)
     drawn (a fuzzing find): its plane weights at its own pixels came out as -0.125, and the
     run-based Gouraud and Phong passes extrapolated them while the explicit forms clamp.
     Thin faces now go per pixel, so the fast passes equal the clamped weights' sums; in
-    chunks too (``RUN_CHUNK``, ``VECTOR_CHUNK``), down to one pixel each."""
+    chunks too (``RUN_CHUNK``), down to one pixel each."""
     import meshshade.raster as raster
-    import meshshade.shading.modes as modes
     from meshshade.camera import Camera
     from meshshade.mesh import Mesh
     from meshshade.pipeline import shade_mesh
@@ -445,7 +444,6 @@ def test_thin_faces_shade_with_clamped_weights_on_every_path(chunk, monkeypatch)
     mesh = Mesh(verts, np.array([[0, 1, 2], [3, 4, 5]]), normals)
     if chunk:
         monkeypatch.setattr(raster, "RUN_CHUNK", chunk)
-        monkeypatch.setattr(modes, "VECTOR_CHUNK", chunk)
     out = shade_mesh(mesh, cam, light, ("gouraud", "gouraud-signed", "phong"), may_cull=False, want_normals=True)
     g = out.gbuffer
     thin = g.face[g.thin_pixels]
@@ -465,12 +463,10 @@ def test_per_pixel_path_of_thin_faces_equals_the_explicit_forms(projection, chun
     """With every face counted as thin, every pixel takes the thin-face path (per pixel, in
     ``GBuffer.interpolate_runs`` and Phong's hard pixels), in both projections."""
     import meshshade.raster as raster
-    import meshshade.shading.modes as modes
 
     monkeypatch.setattr(raster, "THIN_FACE", 0.0)
     if chunk:
         monkeypatch.setattr(raster, "RUN_CHUNK", chunk)
-        monkeypatch.setattr(modes, "VECTOR_CHUNK", chunk)
     r = render(RenderRequest(shape="sphere", facets=10, size=(40, 56), modes=("gouraud", "gouraud-signed", "phong"),
                              projection=projection, light=(-1.0, 0.4, 0.6), eye=(1.0, 2.0, 4.0), scores=False,
                              buffers=True))

@@ -38,6 +38,7 @@ import time
 
 import numpy as np
 
+from .. import raster
 from ..kernels import angle_between_soa, dot_soa, inverse_or_zero, normalize, select_int, sin_cos, slerp, tan_terms
 from . import ModeResult
 
@@ -48,12 +49,6 @@ __all__ = ["shade_flat", "shade_gouraud", "shade_gouraud_signed", "shade_phong",
 #: Lerped unit normals shorter than this have no reliable direction (exactly
 #: antiparallel vertex normals give 0/0); the face normal is used instead.
 PHONG_MIN_LENGTH = 1e-8
-
-#: Pixels per call of an explicit vector path for a pass's hard pixels: its temporaries are
-#: a few dozen float64 per pixel, so a mesh whose faces are nearly all thin (slivers) does not
-#: need them for every pixel at once (all pixels of 1M triangles at 2048^2, every face counted
-#: thin: peak RSS 0.92 GB instead of 1.38).
-VECTOR_CHUNK = 1 << 16
 
 #: Below this squared length the run-quadratic form of |lerp|^2 loses more than
 #: ~1e-14 relative accuracy, so those pixels use the explicit vector path.
@@ -70,8 +65,13 @@ def _finish_fast(name, gbuf, ctx, values, hard, vector_path, fallback_key):
     digits) take the explicit vector path, whose fallbacks are counted; the per-pixel
     normals are computed by the vector path only when asked for."""
     fallbacks = 0
-    for a in range(0, hard.size, VECTOR_CHUNK):   # in chunks: a sliver-heavy mesh can make most pixels hard
-        idx = hard[a:a + VECTOR_CHUNK]
+    # the hard pixels in chunks of ``raster.RUN_CHUNK``, as the thin pixels of
+    # ``GBuffer.interpolate_runs``: a sliver-heavy mesh can make most pixels hard, and the
+    # vector path's temporaries are a few dozen float64 per pixel (every face of 1M triangles
+    # at 2048^2 counted thin: peak RSS 0.92 GB instead of 1.38)
+    chunk = raster.RUN_CHUNK
+    for a in range(0, hard.size, chunk):
+        idx = hard[a:a + chunk]
         n_hard, used = vector_path(gbuf, ctx, idx)
         values[idx] = n_hard @ ctx.light
         fallbacks += int(used.sum())
