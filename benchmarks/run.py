@@ -89,7 +89,6 @@ def bench_ours(mesh, cam, modes, runs):
     totals = []
     our_frame(mesh, cam, modes)
     our_frame(mesh, cam, modes)
-    out = None
     for _ in range(runs):
         # the previous frame's result (G-buffer, runs, images) is released before the next
         # frame, as VTK's four images are between its timed calls (``bench_vtk``) and every
