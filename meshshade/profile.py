@@ -42,11 +42,15 @@ __all__ = ["Profile", "take_profile", "march_article", "march_robust", "LIGHT_2D
 LIGHT_2D = np.array([-1.0, 1.0]) / math.sqrt(2.0)
 LIGHT_3D = (-1.0 / math.sqrt(2.0), 0.0, 1.0 / math.sqrt(2.0))
 DEFAULT_FACETS = {"cylinder": (8, 16, 100), "sine": (4, 8, 50)}
-#: The profile's sine: a quarter-wavelength amplitude (wavelength 2), steep enough (slope pi)
-#: that the light from 45 degrees leaves part of each period in shadow, as in the article.
+#: The profile's sine: a quarter-wavelength amplitude (wavelength 2), steep enough (largest
+#: slope A 2 pi / lambda = pi / 2 > 1) that the light from 45 degrees leaves part of each
+#: period in shadow, as in the article.
 SINE_AMPLITUDE = 0.5
 FLAG_HIGHLIGHT = 1
 FLAG_SHADOW = 2
+#: Lit samples the march reaches only across a shadow: I = 0 determines no normal there, so
+#: the height carried over the gap is extrapolation, not shape from shading.
+FLAG_UNANCHORED = 3
 _SAMPLES = 1024
 
 
@@ -174,7 +178,12 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
 
     Returns
     -------
-    z : (n,) float64; normals : (n, 2) float64; flags : (n,) int (1 highlight, 2 shadow, 0 measured).
+    z : (n,) float64; normals : (n, 2) float64
+    flags : (n,) int8
+        0 measured; ``FLAG_HIGHLIGHT`` (1) and ``FLAG_SHADOW`` (2) where I ~ 1 or I ~ 0 give
+        no normal and it is extrapolated; ``FLAG_UNANCHORED`` (3) on lit samples reached
+        only across a shadow, whose height depends on that extrapolation (only
+        ``flags == 0`` samples are recovered from the shading).
     """
     x = np.asarray(x, dtype=np.float64)
     i = np.clip(np.asarray(intensity, dtype=np.float64), 0.0, 1.0)
@@ -192,6 +201,7 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
     for direction in (1, -1):
         prev2 = None
         k = start
+        crossed_shadow = False
         while 0 <= k + direction < n:
             nxt = k + direction
             prev = normals[k]
@@ -200,6 +210,7 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
             predicted = np.array([math.sin(pa), math.cos(pa)])
             if i[nxt] >= 1.0 - eps or i[nxt] <= eps:
                 flags[nxt] = FLAG_HIGHLIGHT if i[nxt] >= 1.0 - eps else FLAG_SHADOW
+                crossed_shadow |= flags[nxt] == FLAG_SHADOW
                 cand = predicted                          # extrapolate, and say so
             else:
                 options = [c for c in (plus[nxt], minus[nxt]) if c[1] > 0]   # facing the viewer only
@@ -213,10 +224,12 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
                 before = theta[k - direction] if 0 <= k - direction < n and prev2 is not None else None
                 turning = before is not None and prev_theta < before and theta[nxt] > prev_theta
                 already_crossed = prev2 is not None and side_of(prev2) != side_of(prev)
-                if turning and flags[k] == 0 and not already_crossed and side_of(cand) == side_of(prev):
+                if turning and flags[k] in (0, FLAG_UNANCHORED) and not already_crossed and side_of(cand) == side_of(prev):
                     crossing = [c for c in (plus[nxt], minus[nxt]) if side_of(c) != side_of(prev) and c[1] > 0]
                     if crossing:
                         cand = crossing[0]
+                if crossed_shadow:
+                    flags[nxt] = FLAG_UNANCHORED
             normals[nxt] = cand
             # the chord is perpendicular to the mean of its end normals (exact on a circle)
             m = normals[k] + cand

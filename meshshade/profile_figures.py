@@ -39,6 +39,17 @@ def implied_curves(profile, mode):
     return {"z_article": za, "z_robust": zr, "flags": flags, "start": k}
 
 
+def implied_error(shape: str, facets: int, mode: str) -> float:
+    """Largest height error of the robust march's implied curve against the true curve, over
+    the samples recovered from the shading (``flags == 0``). Samples reached only across a
+    shadow (``FLAG_UNANCHORED``) are left out: I = 0 determines no normal, so their height is
+    carried over the gap by extrapolation and says nothing about the shading."""
+    p = take_profile(shape, facets, modes=(mode,))
+    cur = implied_curves(p, mode)
+    ok = cur["flags"] == 0
+    return float(np.max(np.abs(cur["z_robust"] - p.z_true)[ok]))
+
+
 def _fig(w, h):
     from .output import new_figure
 
@@ -207,21 +218,22 @@ def build(out_dir, facets=None, shapes=("cylinder", "sine")) -> dict:
     for k, shape in enumerate(shapes):
         ax = fig.add_subplot(1, len(shapes), k + 1)
         for mode, color in (("gouraud-signed", PURPLE), ("phong", CYAN), ("slerp", YELLOW)):
-            errs = []
-            for f in sweep_counts[shape]:
-                p = take_profile(shape, f, modes=(mode,))
-                cur = implied_curves(p, mode)
-                ok = cur["flags"] == 0
-                errs.append(float(np.max(np.abs(cur["z_robust"] - p.z_true)[ok])))
+            errs = [implied_error(shape, f, mode) for f in sweep_counts[shape]]
             numbers["implied_error"][f"{shape}:{mode}"] = dict(zip(sweep_counts[shape], errs))
             ax.loglog(sweep_counts[shape], errs, "o-", color=color, label=mode)
+        # the facet counts themselves as ticks: log axes' default minor labels overlap here
+        ax.set_xticks(sweep_counts[shape], [str(f) for f in sweep_counts[shape]])
+        ax.minorticks_off()
         ax.set_xlabel("facets" + (" (full circumference)" if shape == "cylinder" else " per period"))
-        ax.set_ylabel("max |implied - true| height")
+        if k == 0:
+            ax.set_ylabel("max |implied - true| height")
         ax.set_title(shape, fontsize=9)
         ax.legend(fontsize=7)
     captions.append((_save(fig, out, "implied_surface_error", written),
-                     "Not in the article: how far the implied curve (robust march, lit samples) lies from the "
-                     "true curve, against facet count. Phong and slerp imply nearly the same surface; Gouraud's "
+                     "Not in the article: how far the implied curve (robust march) lies from the true curve, "
+                     "against facet count, over the samples recovered from the shading (lit samples reached only "
+                     "across a shadow are left out: no normal is determined in shadow, so their height is "
+                     "extrapolated over the gap). Phong and slerp imply nearly the same surface; Gouraud's "
                      "rises too high, as the article says of Figure 1."))
     # where the article's march fails
     cyl = profiles.get("cylinder", [None])[-1]
@@ -242,7 +254,8 @@ def build(out_dir, facets=None, shapes=("cylinder", "sine")) -> dict:
                 f"{numbers['article_march_error_past_highlight']:.2f}. In the shadow (I = 0, here x > r/sqrt 2) "
                 f"no normal is determined at all; the robust march extrapolates and flags those samples "
                 f"({int((fl == FLAG_SHADOW).sum())} in shadow, {int((fl == FLAG_HIGHLIGHT).sum())} at the "
-                f"highlight).</p>")
+                f"highlight); lit samples it reaches only across a shadow are flagged as well, since their "
+                f"height rests on that extrapolation.</p>")
     # CSV of the raw profiles and implied curves
     with _atomic(out / "profiles.csv") as tmp:
         with open(tmp, "w", newline="") as fh:

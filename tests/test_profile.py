@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from meshshade.profile import LIGHT_2D, march_article, march_robust, take_profile
-from meshshade.profile_figures import implied_curves
+from meshshade.profile import FLAG_SHADOW, FLAG_UNANCHORED, LIGHT_2D, march_article, march_robust, take_profile
+from meshshade.profile_figures import implied_curves, implied_error
 from meshshade_cli.main import main
 
 
@@ -101,3 +101,38 @@ def test_profile_command_writes_every_figure(tmp_path):
     assert "the caption is not" in page and "theta = pi" in page
     header = (tmp_path / "profiles.csv").read_text().splitlines()[0]
     assert header.startswith("shape,facets,x,z_true")
+
+
+def _two_period_sine(n, amplitude=0.5):
+    """z = A sin(pi x) on [-2, 2] (wavelength 2): slopes up to A pi > 1, so the light from
+    45 degrees leaves a shadow in each period, with lit ground beyond it."""
+    x = -2 + (np.arange(n) + 0.5) * 4 / n
+    slope = amplitude * math.pi * np.cos(math.pi * x)
+    normals = np.stack([-slope, np.ones(n)], 1) / np.sqrt(1 + slope**2)[:, None]
+    return x, amplitude * np.sin(math.pi * x), normals, np.maximum(normals @ LIGHT_2D, 0.0)
+
+
+def test_robust_march_flags_lit_samples_reached_across_a_shadow():
+    # I = 0 determines no normal, so a height carried across a shadow is extrapolation: the lit
+    # ground beyond it must not count as recovered (it drifted by ~0.1 here, against ~1e-6)
+    x, z, normals, i = _two_period_sine(2048)
+    k = int(np.searchsorted(x, 0.0))
+    zr, _, flags = march_robust(x, i, k, normals[k], z[k])
+    shadow = np.flatnonzero(flags == FLAG_SHADOW)
+    before, after = shadow[shadow < k], shadow[shadow > k]
+    assert before.size and after.size
+    beyond = (np.arange(x.size) < before.max()) | (np.arange(x.size) > after.min())
+    lit_beyond = beyond & (i > 1e-6) & (i < 1 - 1e-6)
+    assert lit_beyond.sum() > 500
+    assert np.all(flags[lit_beyond] == FLAG_UNANCHORED)
+    measured = flags == 0
+    assert measured.sum() > 500 and not measured[beyond].any()
+    assert np.max(np.abs(zr - z)[measured]) < 1e-4
+
+
+def test_implied_surface_error_figure_converges():
+    # the figure's own numbers: the march's error on the sampled profile falls with the facet
+    # count, at about second order in the facet size for Phong (Glassner's Figures 4 and 5)
+    errs = [implied_error("sine", f, "phong") for f in (8, 16, 32)]
+    assert errs[0] > errs[1] > errs[2]
+    assert 2.5 < errs[1] / errs[2] < 6.0, errs
