@@ -35,18 +35,21 @@ def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarr
     positions : (n, 3) float64 or None (needed for point lights)
     view : (n, 3) or (3,) float64 unit vectors toward the eye, or None (needed for specular)
     effects : meshshade.scene.Effects
-    parts : also return the diffuse part clipped per light and unclipped (the article's
-        Gouraud interpolates the unclipped one and clips after)
+    parts : also return the diffuse part, clipped and summed over the lights, and each
+        light's diffuse part unclipped (the article's Gouraud interpolates those and clips
+        each after: max(0, N . L) is taken light by light, so a light behind the surface
+        must not subtract from the others)
 
     Returns
     -------
-    intensity : (n,) float64 [, diffuse_clipped : (n,) float64, diffuse_unclipped : (n,) float64]
+    intensity : (n,) float64 [, diffuse_clipped : (n,) float64, diffuse_unclipped : list of
+        (n,) float64, one per light]
     """
     n = normals
     m = effects.material
     total = np.full(len(n), float(m.ambient))
     clipped = np.zeros(len(n))
-    unclipped = np.zeros(len(n))
+    unclipped = []
     if view is not None:
         view = np.broadcast_to(view, n.shape)
     for lt in effects.lights:
@@ -58,7 +61,7 @@ def illuminate(normals: np.ndarray, positions: np.ndarray | None, view: np.ndarr
             ldir, _ = normalize(d, fallback=n)
             atten = lt.intensity * (1.0 / np.maximum(_dot(d, d), 1e-300) if lt.falloff == "inverse-square" else 1.0)
         ndl = _dot(n, ldir)
-        unclipped += atten * m.kd * ndl
+        unclipped.append(atten * m.kd * ndl)
         lit = ndl > 0
         diffuse = m.kd * np.maximum(ndl, 0.0)
         clipped += atten * diffuse
@@ -111,18 +114,21 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
         c = gbuf.corners
         sign = np.ones(gbuf.face.size) if gbuf.all_front else gbuf.face_sign[gbuf.face]
 
-        def interp(k):   # per pixel: sum_j w_j table[sign][k][corner j]
+        def interp(pick):   # per pixel: sum_j w_j pick(table[sign])[corner j]
             out = np.zeros(gbuf.face.size)
             for s_val, tab in tables.items():
                 sel = sign == s_val
-                out[sel] = (w[0][sel] * tab[k][c[0][sel]] + w[1][sel] * tab[k][c[1][sel]]
-                            + w[2][sel] * tab[k][c[2][sel]])
+                vals = pick(tab)
+                out[sel] = w[0][sel] * vals[c[0][sel]] + w[1][sel] * vals[c[1][sel]] + w[2][sel] * vals[c[2][sel]]
             return out
 
-        total = interp(0)
+        total = interp(lambda tab: tab[0])
         if mode == "gouraud-signed":
-            # the article's form: the diffuse part is interpolated unclipped and clipped after
-            total = total - interp(1) + np.maximum(interp(2), 0.0)
+            # the article's form, light by light: each light's diffuse part is interpolated
+            # unclipped and clipped after (Glassner's I = kd max(0, N . L) is per light)
+            total -= interp(lambda tab: tab[1])
+            for k in range(len(effects.lights)):
+                total += np.maximum(interp(lambda tab: tab[2][k]), 0.0)
         values = total
         normal = None
     else:

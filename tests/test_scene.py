@@ -78,7 +78,9 @@ def test_two_point_lights_sum(projection):
     a = Light("point", None, (-3.0, 2.0, 3.0), 7.0, "inverse-square")
     b = Light("point", None, (2.0, -1.0, 2.5), 3.0, "none")
     mat = Material(kd=0.8, specular=Specular("blinn", 0.4, 20.0))
-    kw = dict(shape="cylinder", facets=12, size=SMALL, modes=("flat", "gouraud", "phong", "slerp"),
+    # lighting is linear in the lights for every mode: gouraud-signed too, whose clip after
+    # interpolating is per light (a light behind the surface must not subtract from another)
+    kw = dict(shape="cylinder", facets=12, size=SMALL, modes=("flat", "gouraud", "gouraud-signed", "phong", "slerp"),
               projection=projection)
     both = render(RenderRequest(effects=Effects(lights=(a, b), material=mat), **kw))
     one = render(RenderRequest(effects=Effects(lights=(a,), material=mat), **kw))
@@ -86,6 +88,24 @@ def test_two_point_lights_sum(projection):
     for m in kw["modes"]:
         np.testing.assert_allclose(both.modes[m].image, one.modes[m].image + two.modes[m].image, atol=1e-12, rtol=0)
     np.testing.assert_allclose(both.reference.image, one.reference.image + two.reference.image, atol=1e-12)
+
+
+def test_signed_gouraud_clips_each_light_after_interpolating():
+    # two directional lights from either side of a sine sheet: the article's Gouraud per light,
+    # sum_l max(0, sum_k w_k N_k . L_l), written out per pixel from the G-buffer's weights
+    la = np.array([-1.0, 0.0, 1.0]) / math.sqrt(2)
+    lb = np.array([1.0, 0.0, 0.05]) / math.hypot(1.0, 0.05)
+    fx = Effects(lights=(Light(to_light=tuple(la)), Light(to_light=tuple(lb))))
+    r = render(RenderRequest(shape="sine", params={"amplitude": 0.5}, facets=8, size=(256, 64),
+                             modes=("gouraud-signed",), effects=fx))
+    g, vn = r.gbuffer, r.shaded_mesh.vertex_normals
+    w, c = g.weights, g.corners
+    sign = g.face_sign[g.face]
+    per_light = [np.einsum("kn,kn->n", w, (vn @ lt)[c]) * sign for lt in (la, lb)]
+    got = r.modes["gouraud-signed"].values
+    np.testing.assert_allclose(got, sum(np.maximum(p, 0.0) for p in per_light), atol=1e-12, rtol=0)
+    # the case that tells the forms apart: pixels lit by one light, with the other behind
+    assert ((per_light[0] > 0.5) & (per_light[1] < -0.3)).sum() > 100
 
 
 def test_far_point_light_converges_to_directional():
