@@ -65,16 +65,25 @@ def cheapest_to_reach(points: list[Point], target: float) -> dict:
     return {"best": best, "per_mode": per_mode}
 
 
-def fit_slopes(facets, psnr) -> dict:
-    """Least-squares slope of PSNR against log2(facets): dB per doubling, and the
-    implied power of the facet size h (6.02 dB per order)."""
+def fit_slopes(facets, psnr, dimension: int = 1) -> dict:
+    """Least-squares slope of PSNR against log2 of a count: dB per doubling, and the
+    implied power p of the facet size h (error ~ h^p).
+
+    Parameters
+    ----------
+    facets : (k,) counts; psnr : (k,) dB (non-finite entries are left out)
+    dimension : how the count grows with 1 / h: 1 for facets along a direction (h ~ 1 / facets,
+        6.02 dB per doubling per order), 2 for the triangles of a surface (h ~ triangles^-1/2,
+        3.01 dB per doubling per order)
+    """
     f = np.asarray(facets, dtype=float)
     p = np.asarray(psnr, dtype=float)
     ok = np.isfinite(p)
     if ok.sum() < 2:
         return {"db_per_doubling": None, "order": None, "range": None}
     slope = float(np.polyfit(np.log2(f[ok]), p[ok], 1)[0])
-    return {"db_per_doubling": slope, "order": slope / (20 * math.log10(2)),
+    # PSNR = -20 p log10 h + c, and log2 h = -log2(count) / dimension
+    return {"db_per_doubling": slope, "order": slope * dimension / (20 * math.log10(2)),
             "range": [int(f[ok].min()), int(f[ok].max())]}
 
 
@@ -186,7 +195,7 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
         # the orders are asymptotic: fit from 16 facets up when three or more counts are there
         if not decimation and len([f for f in fs if f >= 16]) >= 3:
             fs = [f for f in fs if f >= 16]
-        fit = fit_slopes(fs, [agg[m, f]["psnr_surface"] for f in fs])
+        fit = fit_slopes(fs, [agg[m, f]["psnr_surface"] for f in fs], dimension=2 if decimation else 1)
         # the orders in NUMERICS.md are per doubling of the facet count, not of the triangle count
         t2d, t3d = THEORY.get(m, (None, None)) if not decimation else (None, None)
         fmt = lambda v, s="{:.2f}": "-" if v is None else s.format(v)  # noqa: E731
@@ -196,8 +205,13 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
     sections.append(("Convergence order", "<table><tr><th>mode</th><th>dB per doubling</th><th>order in h</th>"
                      f"<th>fit range ({axis})</th><th>2D theory</th><th>3D sphere, NUMERICS.md</th></tr>"
                      + "".join(trs) + "</table>",
-                     "The slope of surface PSNR against log2(facets), fitted from 16 facets up when the sweep "
-                     "has three such counts, and the power of the facet size h it implies (6.02 dB per order). Gouraud converges more slowly where the shadow boundary "
+                     ("The slope of surface PSNR against log2(triangles), and the power of the facet size h "
+                        "it implies: h ~ triangles^-1/2, so 3.01 dB per doubling per order. "
+                        if decimation else
+                        "The slope of surface PSNR against log2(facets), fitted from 16 facets up when the sweep "
+                        "has three such counts, and the power of the facet size h it implies (6.02 dB per "
+                        "order). ")
+                     + "Gouraud converges more slowly where the shadow boundary "
                      "falls inside facets, because clipping puts a kink there."))
     # 3. accuracy against time, with the Pareto front
     points = [Point(m, f, agg[m, f]["psnr_surface"], agg[m, f]["standalone_ms"]) for (m, f) in agg

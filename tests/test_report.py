@@ -2,6 +2,7 @@
 self-contained page whose images all decode, and a real headless-Chromium load."""
 
 import base64
+import math
 import io
 import json
 import os
@@ -9,6 +10,7 @@ import re
 import shutil
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
 from meshshade.report import Point, cheapest_to_reach, fit_slopes, pareto_front, write_report
@@ -44,6 +46,17 @@ def test_fit_slopes_recovers_a_known_order():
     fit = fit_slopes(facets, [10 + 12.04 * k for k in range(4)])
     assert fit["db_per_doubling"] == pytest.approx(12.04) and fit["order"] == pytest.approx(2.0, abs=1e-3)
     assert fit["range"] == [8, 64]
+
+
+def test_fit_slopes_per_triangle_count():
+    # a surface's triangle count grows like h^-2: error ~ h^2 on a mesh whose triangle count
+    # doubles per level is h shrinking by sqrt 2 per level, so 2 * 20 log10(sqrt 2) dB per doubling
+    tris = 1000 * 2.0 ** np.arange(5)
+    h = tris ** -0.5
+    psnr = -20 * np.log10(3.0 * h**2)
+    fit = fit_slopes(tris, psnr, dimension=2)
+    assert fit["db_per_doubling"] == pytest.approx(40 * math.log10(math.sqrt(2)))
+    assert fit["order"] == pytest.approx(2.0)
 
 
 @pytest.fixture(scope="module")

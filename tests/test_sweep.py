@@ -143,6 +143,15 @@ def test_decimation_sweep_of_a_real_mesh(tmp_path):
     assert 10 < coarse.psnr_surface < full.psnr_surface
     page = write_report(tmp_path / "out").read_text()
     assert "Error against triangles" in page
+    # the order in h from a slope per doubling of the triangle count: h ~ triangles^-1/2, so an
+    # order is 3.01 dB per doubling here (6.02 per doubling of a facet count)
+    import re
+
+    table = page[page.index("<th>order in h</th>"):]
+    fitted = re.findall(r"<tr><td>(\w+)</td><td>(-?[\d.]+)</td><td>(-?[\d.]+)</td>", table)
+    assert {m for m, _, _ in fitted} == {"flat", "phong"}
+    for _, db, order in fitted:
+        assert float(order) == pytest.approx(float(db) / 3.0103, abs=0.006)
     # the library takes the PolyData itself as well as a path
     from dataclasses import replace
 
