@@ -142,8 +142,9 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
         elif mode == "spherical":
             from .shading.modes import spherical_normals
 
-            normal, short = spherical_normals(gbuf, ctx)
+            normal, short, unconverged = spherical_normals(gbuf, ctx)
             diagnostics["short_normal_fallback"] = int(short.sum())
+            diagnostics["unconverged"] = int(unconverged.sum())
         else:
             normal, anti = slerp_normals(gbuf, ctx)
             diagnostics["antiparallel_fallback"] = int(anti.sum())

@@ -308,6 +308,37 @@ def test_scanline_slerp_depends_on_screen_orientation_and_phong_does_not():
     assert angle_between(sa[same], sb[idx[same]]).max() > 5e-3
 
 
+def test_spherical_average_is_stationary_for_widely_spread_normals():
+    # the Buss-Fillmore average is where sum_k w_k log_q(n_k) = 0 (its defining condition, not
+    # the iteration); three normals up to ~3 rad apart converge slowly (a fixed 12 steps left
+    # pixels 0.65 rad off), so each pixel is iterated until it stops moving
+    from meshshade.shading.modes import spherical_average
+
+    rng = np.random.default_rng(3)
+    n = 4000
+    base = rng.normal(size=(n, 3))
+    base /= np.linalg.norm(base, axis=1, keepdims=True)
+    normals = base + 1.5 * rng.normal(size=(3, n, 3)) / np.sqrt(3)
+    normals /= np.linalg.norm(normals, axis=2, keepdims=True)
+    weights = rng.dirichlet([1, 1, 1], size=n).T
+    q, short, unconverged = spherical_average(normals, weights, base)
+    assert not short.any() and not unconverged.any()
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
+    residual = np.zeros((n, 3))
+    for k in range(3):                          # log_q(n_k), written out with arccos
+        d = np.clip(np.sum(normals[k] * q, axis=1), -1.0, 1.0)
+        perp = normals[k] - d[:, None] * q
+        length = np.linalg.norm(perp, axis=1)
+        residual += (weights[k] * np.arccos(d) / np.where(length > 0, length, 1.0))[:, None] * perp
+    spread = np.max([np.arccos(np.clip(np.sum(normals[i] * normals[j], axis=1), -1, 1))
+                     for i, j in ((0, 1), (0, 2), (1, 2))], axis=0)
+    assert (spread > 2.5).sum() > 200
+    assert np.linalg.norm(residual, axis=1).max() < 1e-9
+    # with a cap too low to get there, the slow pixels are counted, not passed off as converged
+    _, _, early = spherical_average(normals, weights, base, max_iterations=12)
+    assert 0 < early.sum() < n
+
+
 def test_spherical_average_is_slerp_on_edges_and_orientation_free():
     from meshshade.kernels import slerp
     from meshshade.shading.modes import spherical_average
@@ -321,7 +352,7 @@ def test_spherical_average_is_slerp_on_edges_and_orientation_free():
     keep = np.linalg.norm(p + r, axis=1) > 0.3                    # away from antipodal pairs
     normals = np.stack([p, r, np.tile([0.0, 0, 1], (50, 1))])
     weights = np.stack([1 - t, t, np.zeros(50)])
-    q, _ = spherical_average(normals, weights, p)
+    q, _, _ = spherical_average(normals, weights, p)
     expect, _ = slerp(p, r, t, p)
     np.testing.assert_allclose(q[keep], expect[keep], atol=1e-12)
     # the same 90-degree camera roll that moves the scanline slerp leaves it unchanged
