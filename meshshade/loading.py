@@ -99,6 +99,30 @@ def _check_binary_stl(p: Path) -> None:
                             f"{size} bytes; the file is truncated")
 
 
+def _check_off(p: Path) -> None:
+    """An ASCII OFF header records its vertex and face counts, one per line after it; a file
+    with fewer such lines is truncated (trimesh reads the faces that are there)."""
+    with open(p, "rb") as fh:
+        text = fh.read().decode("utf-8", errors="replace")
+    lines = [ln.split("#", 1)[0].strip() for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln]
+    if not lines or not lines[0].upper().lstrip("STCN4").startswith("OFF") or "BINARY" in lines[0].upper():
+        return                                         # not an ASCII OFF: trimesh decides
+    tokens = lines[0].split()[1:]                       # counts may follow OFF on its line
+    rest = lines[1:]
+    if len(tokens) < 2:
+        if not rest:
+            return
+        tokens, rest = rest[0].split(), rest[1:]
+    try:
+        nv, nf = int(tokens[0]), int(tokens[1])
+    except (ValueError, IndexError):
+        return
+    if len(rest) < nv + nf:
+        raise MeshLoadError(f"{p}: its header records {nv} vertices and {nf} faces ({nv + nf} lines) but the "
+                            f"file has {len(rest)}; the file is truncated")
+
+
 def load_mesh(path) -> LoadedMesh:
     """Read a mesh file (OBJ, PLY, STL, OFF, GLB/glTF, or anything else trimesh reads).
 
@@ -118,6 +142,8 @@ def load_mesh(path) -> LoadedMesh:
         raise MeshLoadError(f"{p}: the file is empty; expected a mesh ({', '.join(FORMATS)})")
     if p.suffix.lower() == ".stl":
         _check_binary_stl(p)
+    elif p.suffix.lower() == ".off":
+        _check_off(p)
     try:
         loaded = trimesh.load(str(p), process=False)
     except Exception as exc:  # trimesh raises many kinds for broken files

@@ -685,11 +685,15 @@ def _reference_mesh(request, loaded):
         return (Mesh(ref.vertices, ref.faces, normalize(n)[0]),
                 {"kind": "mesh", "source": ref.source, "triangles": int(len(ref.faces)),
                  "normals": "file" if ref.normals is not None else "angle"})
-    # weld by position first so split vertices (hard edges, seams) do not tear open
+    # weld by position first so split vertices (hard edges, seams) do not tear open; then keep
+    # only the vertices a face uses (Loop's vertex rule divides by the valence, which is 0 for
+    # a vertex no face uses)
     ids = weld(loaded.vertices)
+    used, faces = np.unique(ids[loaded.faces], return_inverse=True)
     first = np.zeros(int(ids.max()) + 1, dtype=np.intp)
     first[ids] = np.arange(len(ids))
-    v, f = trimesh.remesh.subdivide_loop(loaded.vertices[first], ids[loaded.faces], iterations=LOOP_ITERATIONS)
+    v, f = trimesh.remesh.subdivide_loop(loaded.vertices[first[used]], faces.reshape(loaded.faces.shape),
+                                         iterations=LOOP_ITERATIONS)
     n, _ = estimate_vertex_normals(v, f, "angle")
     return (Mesh(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.intp), n),
             {"kind": "loop-subdivision", "iterations": LOOP_ITERATIONS, "triangles": int(len(f)),

@@ -119,6 +119,14 @@ def bad(tmp_path_factory):
              "off": trimesh.exchange.off.export_off(ico).encode(),
              "glb": trimesh.exchange.gltf.export_glb(trimesh.Scene(ico))}
     out = {f"truncated.{k}": _write(d / f"truncated.{k}", v[: len(v) // 2]) for k, v in blobs.items()}
+    # cut at a line: the faces left parse, so only the header's counts tell
+    lines = blobs["off"].splitlines(keepends=True)
+    out["short.off"] = _write(d / "short.off", b"".join(lines[: len(lines) // 2 + 40]))
+    # a vertex no face uses (harmless, but Loop subdivision of the reference divides by its valence)
+    out["unused.ply"] = _write(d / "unused.ply", b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\n"
+                               b"property float y\nproperty float z\nelement face 1\n"
+                               b"property list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n"
+                               b"5 5 5\n3 0 1 2\n")
     out["empty.obj"] = _write(d / "empty.obj", b"")
     out["garbage.ply"] = _write(d / "garbage.ply", np.random.default_rng(1).bytes(4000))
     out["nan.obj"] = _write(d / "nan.obj", b"v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n")
@@ -133,7 +141,8 @@ def bad(tmp_path_factory):
     ("empty.obj", "the file is empty"),
     ("truncated.ply", "the file may be truncated"),
     ("truncated.stl", "the file is truncated"),
-    ("truncated.off", "the file may be truncated"),
+    ("truncated.off", "truncated"),
+    ("short.off", "records 42 vertices and 80 faces (122 lines) but the file has 100; the file is truncated"),
     ("truncated.glb", "the file may be truncated"),
     ("garbage.ply", "cannot read it as a mesh"),
     ("nan.obj", "vertices are NaN or Inf"),
@@ -146,6 +155,18 @@ def test_bad_files_one_line_exit_2(bad, name, message, tmp_path):
     assert r.exit_code == 2, r.output
     assert message in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_unused_vertices_render_with_scores(bad, tmp_path):
+    # the Loop-subdivided reference is built from the vertices the faces use; the lone
+    # triangle seen face-on is flat, so every mode and the reference agree
+    r = CliRunner().invoke(main, ["render", str(bad["unused.ply"]), "--size", "32", "--json",
+                                  "--modes", "flat,phong", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    import json
+
+    scores = json.loads(r.stdout)["modes"]
+    assert all(scores[m]["psnr_surface"] == "inf" for m in ("flat", "phong")), scores
 
 
 def test_library_accepts_trimesh_and_polydata():
