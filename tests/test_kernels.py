@@ -76,8 +76,9 @@ def test_slerp_near_pi_follows_the_arc_then_the_documented_fallback():
     conditioning there (~1e-16 / eps); beyond it the arc through the fallback normal is
     taken (``slerp``'s docstring), so the output jumps at the switch: antiparallel ends
     have no unique great circle, and no continuous choice exists."""
-    from meshshade.kernels import ANTIPARALLEL_TOL
-
+    # the switch is documented at |P + R| < 1e-8 (README, "Robust kernels"); the test holds the
+    # code to that figure rather than to its own constant
+    documented_tol = 1e-8
     p, fallback = np.array([1.0, 0, 0]), np.array([0.0, 0, 1])
     for eps in 10.0 ** -np.arange(1, 12, 0.5):
         theta = math.pi - eps
@@ -85,7 +86,7 @@ def test_slerp_near_pi_follows_the_arc_then_the_documented_fallback():
         w = (r - math.cos(theta) * p) / math.sin(theta)              # the arc's direction at P
         q, anti = slerp(p[None], r[None], np.array([0.5]), fallback[None])
         assert np.all(np.isfinite(q)) and abs(np.linalg.norm(q[0]) - 1) < 1e-14
-        if np.linalg.norm(p + r) >= ANTIPARALLEL_TOL:
+        if np.linalg.norm(p + r) >= documented_tol:
             assert not anti[0]
             np.testing.assert_allclose(q[0], math.cos(theta / 2) * p + math.sin(theta / 2) * w,
                                        atol=1e-15 / eps + 1e-15, err_msg=str(eps))
@@ -195,3 +196,11 @@ def test_edge_tables_against_closed_forms():
     # equal normals: theta = 0, and 1 / sin is 0 (slerp is then exact with c0 = 1, c1 = 0)
     same = Mesh(np.eye(3), np.array([[0, 1, 2]]), np.tile([0.0, 0.0, 1.0], (3, 1))).edge_tables
     assert np.all(same.angle == 0) and np.all(same.versine == 0) and np.all(same.inv_sin == 0)
+
+
+def test_normalize_beyond_the_squared_overflow():
+    from meshshade.kernels import normalize
+
+    u, bad = normalize(np.array([[1e200, 1e200, 0.0], [3e300, 0, 4e300]]))
+    assert not bad.any()
+    np.testing.assert_allclose(u, [[2 ** -0.5, 2 ** -0.5, 0], [0.6, 0, 0.8]], atol=1e-15)

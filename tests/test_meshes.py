@@ -256,3 +256,10 @@ def test_mesh_plans_list_reference_and_scores(files):
     names = [s.name for s in plan(RenderRequest(mesh=files["ply"]))]
     assert names[0] == "load" and names[-2:] == ["reference", "scores"]
     assert "scores" not in [s.name for s in plan(RenderRequest(mesh=files["ply"], scores=False))]
+
+
+def test_check_rejects_a_face_index_equal_to_the_vertex_count():
+    from meshshade.loading import MeshLoadError, _check
+
+    with pytest.raises(MeshLoadError, match="must lie in"):
+        _check(np.eye(3), np.array([[0, 1, 3]]), None, "x")

@@ -154,3 +154,40 @@ def test_signed_volume_from_the_face_normal_pass_equals_trimesh(inside_out):
     ref = trimesh.Trimesh(v, f, process=False)
     assert volume == pytest.approx(ref.volume, rel=1e-12)            # trimesh: signed, - if inside out
     np.testing.assert_allclose(normals, ref.face_normals, atol=1e-12)  # trimesh's own normals
+
+
+def test_uniform_and_area_weightings_by_hand():
+    from meshshade.normals import estimate_vertex_normals
+
+    # vertex 0 shared by a large face in the xy-plane and a small one in the xz-plane
+    v = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 0], [-1, 0, 0], [0, 0, 1]], float)
+    v[3] = v[0]
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    uni, _ = estimate_vertex_normals(v, f, "uniform")
+    area, _ = estimate_vertex_normals(v, f, "area")
+    n_a, n_b = np.array([0, 0, 1.0]), np.cross(v[4] - v[3], v[5] - v[3])
+    assert np.allclose(uni[0], (n_a + n_b / np.linalg.norm(n_b)) / np.linalg.norm(n_a + n_b / np.linalg.norm(n_b)))
+    s = 100 * n_a + n_b
+    assert np.allclose(area[0], s / np.linalg.norm(s))
+
+
+def test_vanished_sum_takes_the_largest_incident_face_normal():
+    from meshshade.normals import estimate_vertex_normals
+
+    # a fold in the yz-plane (normals +-x cancel) plus a zero-area face at vertex 0
+    v = np.array([[0, 0, 0], [0, 1, 0], [0, 0, 1], [0, 5, 5]], float)
+    f = np.array([[0, 1, 2], [0, 2, 1], [0, 3, 3]])
+    n, fallbacks = estimate_vertex_normals(v, f, "area")
+    assert fallbacks >= 1
+    assert abs(abs(n[0, 0]) - 1.0) < 1e-12                # +-x, never the +z default
+
+
+def test_inside_out_mesh_is_not_closed_after_face_normals():
+    import trimesh
+    from meshshade.mesh import Mesh
+
+    base = trimesh.creation.icosphere(subdivisions=1)
+    v, f = np.asarray(base.vertices), np.asarray(base.faces)[:, ::-1].copy()
+    mesh = Mesh(v, f, -v)
+    mesh.face_normals
+    assert not mesh.closed

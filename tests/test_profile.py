@@ -72,6 +72,12 @@ def test_article_march_takes_the_wrong_branch_past_the_highlight():
     assert i[hi] > 0.99999
     before = np.max(np.abs(za - z)[:hi - 5])
     after = np.max(np.abs(za - z)[hi + 50:hi + 300])
+    # up to the highlight it converges: a one-pixel Euler march from the limb, where the slope is
+    # infinite, so its error there goes like sqrt(dx) (halving dx divides it by ~1.4)
+    x2, z2, n2, i2 = _circle(2048)
+    za2, _ = march_article(x2, i2, n2[0], z2[0])
+    before2 = np.max(np.abs(za2 - z2)[:int(np.argmax(i2)) - 10])
+    assert 1.25 < before / before2 < 1.6 and before < 0.05
     assert after > 10 * before and after > 0.2
     zr, _, _ = march_robust(x, i, hi + 100, normals[hi + 100], z[hi + 100])
     assert np.max(np.abs(zr - z)[hi + 50:hi + 300]) < 1e-9             # the robust one does not

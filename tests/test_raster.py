@@ -285,6 +285,8 @@ def test_fine_meshes_take_the_fine_batches_and_give_the_same_image(monkeypatch):
     rng = np.random.default_rng(12)
     xy, depth, faces = random_dyadic_mesh(rng, 20, 15, n_triangles=200)   # 0.67 faces per pixel
     whole = _raster(xy, depth, faces, 20, 15).face_id
+    whole_coarse = _raster(xy, depth, faces, 40, 30).face_id       # one batch each: 200 faces
+    np.testing.assert_array_equal(whole, slow_rasterize(xy, depth, faces, 20, 15))
     batches = []
     area2 = raster._area2
     monkeypatch.setattr(raster, "_area2", lambda *a, **k: batches.append(1) or area2(*a, **k))
@@ -295,9 +297,8 @@ def test_fine_meshes_take_the_fine_batches_and_give_the_same_image(monkeypatch):
     batches.clear()                                    # 0.17 faces per pixel: the coarse size
     monkeypatch.setattr(raster, "FACE_BATCH", 11)
     monkeypatch.setattr(raster, "FINE_FACE_BATCH", 10 ** 6)
-    np.testing.assert_array_equal(_raster(xy, depth, faces, 40, 30).face_id,
-                                  _raster(xy, depth, faces, 40, 30).face_id)
-    assert len(batches) == 2 * -(-200 // 11)
+    np.testing.assert_array_equal(_raster(xy, depth, faces, 40, 30).face_id, whole_coarse)
+    assert len(batches) == -(-200 // 11)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -431,3 +432,17 @@ def test_depth_planes_against_the_slow_reference(seed):
     np.testing.assert_array_equal(g.face_id[clear], want[clear])
     np.testing.assert_array_equal(g.mask, covered)
     np.testing.assert_allclose(g.depth[clear], order[0][clear], rtol=0, atol=1e-6)
+
+
+def test_fragments_outside_the_depth_range_are_clipped():
+    from meshshade.raster import rasterize
+
+    xy = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    d = np.array([-0.5, 0.5, 0.5])                        # depth01 = x / 10 - 0.5 + ... along x
+    g = rasterize(xy, d, np.ones(3), d, np.array([[0, 2, 1]]), (10, 10))
+    jj, ii = np.mgrid[0:10, 0:10]
+    px, py = ii + 0.5, jj + 0.5
+    inside = px + py < 10
+    depth = -0.5 + (px + py) / 10                         # barycentric: w1 + w2 = (x + y) / 10
+    sure = np.abs(depth) > 1e-9                           # centres exactly on the near plane may go either way
+    np.testing.assert_array_equal(g.mask[sure], (inside & (depth > 0))[sure])

@@ -1,6 +1,8 @@
 """Shading modes: per-face invariants, Duff's identity, the scanline decomposition,
 and the error ordering on the sphere."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -527,3 +529,22 @@ def test_thin_faces_of_a_sphere_are_few():
     # edge-on: the view direction (+z toward the viewer) nearly in the face's plane
     assert np.abs(mesh.face_normals[thin, 2]).max() < 0.05
     assert g.thin_pixels.size < 1e-3 * g.pixel.size
+
+
+def test_spherical_average_of_three_minimises_the_weighted_geodesic_energy():
+    from scipy.optimize import minimize
+    from meshshade.kernels import angle_between
+    from meshshade.shading.modes import spherical_average
+
+    n = np.array([[1.0, 0, 0], [0, 1.0, 0], [0.3, 0.2, 1.0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    wts = np.array([0.5, 0.3, 0.2])
+
+    def energy(p):
+        q = np.array([math.sin(p[0]) * math.cos(p[1]), math.sin(p[0]) * math.sin(p[1]), math.cos(p[0])])
+        return float(np.sum(wts * angle_between(np.tile(q, (3, 1)), n) ** 2))
+
+    best = minimize(energy, [0.8, 0.7], method="Nelder-Mead", options=dict(xatol=1e-12, fatol=1e-16, maxiter=4000)).x
+    want = np.array([math.sin(best[0]) * math.cos(best[1]), math.sin(best[0]) * math.sin(best[1]), math.cos(best[0])])
+    q, _, _ = spherical_average(n[:, None, :], wts[:, None], np.array([[0.0, 0, 1]]))
+    assert angle_between(q, want[None])[0] < 1e-7

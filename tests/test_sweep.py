@@ -101,6 +101,12 @@ def test_hemisphere_lights_face_the_camera():
     ls = np.array(hemisphere_lights(7))
     assert ls.shape == (7, 3) and np.all(ls[:, 2] > 0)
     np.testing.assert_allclose(np.linalg.norm(ls, axis=1), 1.0)
+    # spread evenly: uniform directions over a hemisphere have mean (0, 0, 1/2) (Archimedes: z
+    # is uniform on [0, 1]), and as many lights in each octant about z
+    many = np.array(hemisphere_lights(2000))
+    np.testing.assert_allclose(many.mean(axis=0), [0.0, 0.0, 0.5], atol=2e-3)
+    quadrant = (many[:, 0] > 0).astype(int) * 2 + (many[:, 1] > 0)
+    assert np.abs(np.bincount(quadrant, minlength=4) - 500).max() < 15
 
 
 # PSNR gain per doubling of the facet count, on the shared mask, in 3D (NUMERICS.md)
@@ -157,3 +163,11 @@ def test_decimation_sweep_of_a_real_mesh(tmp_path):
 
     again = sweep(replace(spec, mesh=examples.load_nut(), decimate=(0.5,)), tmp_path / "obj", jobs=1, progress=False)
     assert abs(again[0].triangles - tris[0.5]) <= 2
+
+
+def test_sweep_over_two_sizes_keeps_both(tmp_path):
+    from meshshade.sweeps import SweepSpec, sweep
+
+    spec = SweepSpec(shape="sphere", facets=(4,), modes=("flat",), sizes=((24, 16), (32, 24)), repeats=1)
+    rows = sweep(spec, tmp_path, jobs=1, progress=False)
+    assert sorted((r.width, r.height) for r in rows) == [(24, 16), (32, 24)]
