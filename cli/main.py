@@ -65,6 +65,10 @@ def _log(msg: str) -> None:
     click.echo(msg, err=True)
 
 
+#: click >= 8.2 raises this for a group called with no command (older ones print the help)
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
+
+
 class _OneLineErrors(click.Group):
     """A group whose errors are one line on stderr: exit 2 for bad input, 1 for internal errors."""
 
@@ -72,6 +76,9 @@ class _OneLineErrors(click.Group):
         kwargs["standalone_mode"] = False
         try:
             rv = super().main(*args, **kwargs)
+        except _NO_ARGS_IS_HELP as exc:                 # bare ``meshshade``: the help, not an error
+            click.echo(exc.format_message())
+            sys.exit(0)
         except click.ClickException as exc:            # bad input (UsageError, BadParameter, ...)
             click.echo(f"meshshade: error: {exc.format_message()}", err=True)
             sys.exit(exc.exit_code)
@@ -90,8 +97,9 @@ class _OneLineErrors(click.Group):
 def main():
     """How wrong is each smooth-shading method, and what does accuracy cost in time?
 
-    Renders tessellated analytic shapes with flat, Gouraud, Phong and slerp
-    shading and scores each against an exact render of the true surface.
+    Renders tessellated analytic shapes (or mesh files) with flat, Gouraud (vertex-clipped and
+    the article's clipped-after form), Phong, slerp and spherical-average shading, and scores
+    each against an exact render of the true surface (or a finer reference mesh).
     """
 
 
@@ -112,13 +120,14 @@ def _source(text: str):
 
 
 @main.command()
-@click.argument("shape", metavar="SHAPE|PATH", required=False)
+@click.argument("shape", metavar="[SHAPE|PATH]", required=False)
 @click.option("--scene", "scene_file", type=click.Path(dir_okay=False), default=None,
               help="A TOML scene (surface or mesh, camera, lights, material, render); flags given on the "
                    "command line override it.")
 @click.option("--facets", type=int, default=None, help="Tessellation density (sphere: segments around; "
               "cylinder: facets around the circumference; sine: facets per period). Default per shape.")
-@click.option("--ico", is_flag=True, help="Icosphere instead of UV sphere; --facets is the subdivision level.")
+@click.option("--ico", is_flag=True, help="Icosphere instead of UV sphere; --facets is the subdivision level "
+              "(default 3: 1280 triangles).")
 @click.option("--modes", default="all", show_default=True,
               help=f"Comma-separated shading modes, or 'all': {', '.join(MODES)}.")
 @click.option("--normals", type=click.Choice(NORMALS), default=None,
@@ -256,7 +265,7 @@ def _float_list(name: str, text: str) -> tuple[float, ...]:
 
 
 @main.command()
-@click.argument("shape", metavar="SHAPE|PATH", required=False)
+@click.argument("shape", metavar="[SHAPE|PATH]", required=False)
 @click.option("--scene", "scene_file", type=click.Path(dir_okay=False), default=None,
               help="A TOML sweep scene: surface.facets, surface.normals, render.modes and a light's to_light "
                    "may be lists, and the sweep runs their product.")
@@ -266,8 +275,8 @@ def _float_list(name: str, text: str) -> tuple[float, ...]:
                    "each level is scored against the full-resolution mesh.")
 @click.option("--modes", default="all", show_default=True, help="Comma-separated shading modes, or 'all'.")
 @click.option("--normals", default=None,
-              help=f"Comma-separated vertex-normal kinds: {', '.join(NORMALS)} (default: analytic for a shape, "
-                   "file for a mesh).")
+              help=f"Comma-separated vertex-normal kinds: {', '.join(NORMALS)} (default: analytic for a shape; "
+                   "file for a mesh that has normals, angle for one that has none).")
 @click.option("--size", "sizes", multiple=True, default=("512",), show_default=True,
               help="Image size W or WxH; repeat for several.")
 @click.option("--light", "lights", type=VEC3, multiple=True, help="Direction toward a light; repeat for several.")
@@ -278,11 +287,17 @@ def _float_list(name: str, text: str) -> tuple[float, ...]:
               "--jobs 1 gives timing-grade figures.")
 @click.option("--targets", default="30,40,50", show_default=True,
               help="Surface-PSNR targets (dB) for the report's 'cheapest way to reach' answers.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output directory.")
-def sweep(shape, scene_file, facets, decimate, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets,
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output directory (default out/sweep-<shape, file or scene name>).")
+@click.pass_context
+def sweep(click_ctx, shape, scene_file, facets, decimate, modes, normals, sizes, lights, n_lights, repeats, n_jobs, targets,
           out_dir):
     """Sweep SHAPE over facet counts (or a mesh file at PATH over --decimate levels), normals, lights
     and sizes; results go to OUT/results.sqlite, the report to OUT/report.html."""
+    from pathlib import Path
+
+    from click.core import ParameterSource
+
     from meshshade.pipeline import DEFAULT_LIGHT
     from meshshade.sweeps import SweepSpec, hemisphere_lights
     from meshshade.sweeps import sweep as run_sweep
@@ -290,8 +305,25 @@ def sweep(shape, scene_file, facets, decimate, modes, normals, sizes, lights, n_
     try:
         if n_jobs is not None and n_jobs < 1:
             raise ValueError(f"--jobs must be at least 1, got {n_jobs}")
+        if n_lights is not None and n_lights < 1:
+            raise ValueError(f"--lights needs a positive count, got {n_lights}")
         light_list = tuple(lights) + (hemisphere_lights(n_lights) if n_lights else ())
+        if out_dir is None:
+            stem = Path(scene_file).stem if scene_file else (Path(shape).stem if shape else "")
+            out_dir = f"out/sweep-{stem}"
         if scene_file is not None:
+            # the scene file defines the sweep; a flag that would change it is refused rather
+            # than silently dropped (--repeats, --jobs, --targets and --out apply on top)
+            given = [f"--{p.replace('_', '-')}" for p in ("facets", "decimate", "modes", "normals", "sizes",
+                                                          "lights", "n_lights")
+                     if click_ctx.get_parameter_source(p) == ParameterSource.COMMANDLINE]
+            given = ["--size" if g == "--sizes" else "--light" if g == "--lights" else
+                     "--lights" if g == "--n-lights" else g for g in given]
+            if shape is not None:
+                given.insert(0, "SHAPE|PATH")
+            if given:
+                raise ValueError(f"{', '.join(given)} cannot be combined with --scene: the sweep scene file "
+                                 "defines them (edit its lists instead)")
             from dataclasses import replace
 
             from meshshade.scene import load_sweep_scene
@@ -311,7 +343,13 @@ def sweep(shape, scene_file, facets, decimate, modes, normals, sizes, lights, n_
         shape, mesh_path = _source(shape)
         if mesh_path is None and decimate is not None:
             raise ValueError("--decimate applies to a mesh file; a procedural shape sweeps --facets")
-        normals = normals or ("analytic" if mesh_path is None else "file")
+        if normals is None and mesh_path is not None:
+            # a mesh's default is its own normals; a file without any gets angle-weighted
+            # estimates, and is recorded so (not as "file")
+            from meshshade.loading import load_mesh
+
+            normals = "file" if load_mesh(mesh_path).normals is not None else "angle"
+        normals = normals or "analytic"
         spec = SweepSpec(shape=shape, facets=_int_list("--facets", facets), modes=modes, mesh=mesh_path,
                          decimate=_float_list("--decimate", decimate) if decimate else (),
                          normals=tuple(n.strip() for n in normals.split(",") if n.strip()),
@@ -376,13 +414,21 @@ def crosscheck(shape, facets, normals, size, light, projection, as_json):
               help="Render off-screen into this PNG instead of opening a window.")
 def view(shape, facets, show_normals, screenshot):
     """Open a pyvista window with the mesh, its edges and (optionally) its normals."""
+    import os
+
     from meshshade.viewer import view as run_view
 
     shape, mesh_path = _source(shape)
+    if screenshot is None and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise click.UsageError("no display to open a window on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                               "use --screenshot FILE.png to render off-screen")
     try:
         run_view(mesh_path or shape, facets=facets, show_normals=show_normals, screenshot=screenshot)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    except OSError as exc:
+        raise click.UsageError(f"cannot write the screenshot {exc.filename or screenshot}: "
+                               f"{exc.strerror or exc}") from None
     if screenshot:
         _log(f"wrote {screenshot}")
 
@@ -402,6 +448,9 @@ def profile(shape, facets, out_dir):
         out = write_profiles(out_dir, facets=counts, shapes=(shape,) if shape else ("cylinder", "sine"))
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    except OSError as exc:
+        raise click.UsageError(f"cannot write output to {exc.filename or out_dir}: {exc.strerror or exc}; "
+                               "expected a writable directory (--out)") from None
     _log(f"wrote {len(out['files'])} files to {out_dir}/ (open profile.html)")
 
 

@@ -101,7 +101,7 @@ def check_memory(what: str, vertices: int, triangles: int, size, n_modes: int, s
     need = estimate_bytes(vertices, triangles, size, n_modes, scores)
     source = "--max-memory"
     if limit is None:
-        limit, source = available_bytes(), "MemAvailable in /proc/meminfo; --max-memory overrides"
+        limit, source = available_bytes(), "MemAvailable in /proc/meminfo; meshshade render --max-memory overrides"
     if limit is not None and need > limit:
         w, h = size
         raise ValueError(f"{what} at {w}x{h} needs about {format_bytes(need)} ({triangles:,} triangles, "

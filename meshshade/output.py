@@ -26,11 +26,23 @@ SCHEMA_VERSION = 1
 _LIBRARIES = ("numpy", "scipy", "trimesh", "scikit-image", "OpenImageIO", "matplotlib", "pyvista", "click")
 
 
+def _current_umask() -> int:
+    mask = os.umask(0)          # the only way to read it is to set it; put it back at once
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
 @contextmanager
 def _atomic(path: Path):
     """Yield a temporary path beside ``path`` (same extension); rename on success."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    # mkstemp makes the file 0600; the output is the user's ordinary file, so give it the
+    # mode a plain open() would (0666 less the umask)
+    os.fchmod(fd, 0o666 & ~_UMASK)
     os.close(fd)
     try:
         yield Path(tmp)

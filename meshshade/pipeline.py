@@ -35,6 +35,8 @@ __all__ = ["RenderRequest", "Stage", "plan", "render", "compare", "RenderResult"
 NORMAL_KINDS = ("analytic", "file", "uniform", "area", "angle", "max")
 DEFAULT_LIGHT = (-1 / math.sqrt(3), 1 / math.sqrt(3), 1 / math.sqrt(3))
 DEFAULT_FACETS = {"sphere": 16, "cylinder": 16, "sine": 8, "sine2": 8}
+#: The icosphere's default subdivision level: 1280 triangles.
+DEFAULT_ICO_LEVEL = 3
 
 
 def _unit_light(light) -> tuple[float, float, float]:
@@ -157,7 +159,12 @@ class RenderRequest:
         if isinstance(w, bool) or int(w) != w or int(h) != h or w < 1 or h < 1:
             raise ValueError(f"size must be two positive integers W, H, got {self.size!r}")
         object.__setattr__(self, "size", (int(w), int(h)))
-        facets = DEFAULT_FACETS[self.shape] if self.facets is None else self.facets
+        if self.facets is not None:
+            facets = self.facets
+        elif self.shape == "sphere" and self.sphere_kind == "ico":
+            facets = DEFAULT_ICO_LEVEL                   # --facets is the subdivision level there
+        else:
+            facets = DEFAULT_FACETS[self.shape]
         if isinstance(facets, bool) or not isinstance(facets, (int, np.integer)) or facets < 0:
             raise ValueError(f"facets must be a non-negative integer, got {facets!r}")
         object.__setattr__(self, "facets", int(facets))

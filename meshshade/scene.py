@@ -264,10 +264,6 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
             pos = ctx.vec3(lt, "position", where)
             if pos is None:
                 ctx.fail(f"{where}.position", "missing; a point light needs a position")
-            eye = kw.get("eye")
-            if eye is not None and np.allclose(pos, eye):
-                ctx.fail(f"{where}.position", f"a point light at the eye {list(eye)} lights nothing it can see "
-                                              "from outside; move it")
             fall = ctx.choice(lt, "falloff", where, ("none", "inverse-square"), "none")
             lights.append(Light("point", None, pos, intensity, fall))
     mat = data.get("material", {})

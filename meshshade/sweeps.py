@@ -138,6 +138,9 @@ class SweepSpec:
                 raise ValueError("--normals analytic needs an analytic surface; a mesh file has none")
         elif not self.facets:
             raise ValueError("a sweep needs at least one facet count")
+        elif "file" in self.normals:
+            raise ValueError("--normals file needs a mesh file; a procedural shape has analytic normals or "
+                             "estimated ones (uniform, area, angle, max)")
         else:
             from assets_gen.surfaces import validate_facets
 

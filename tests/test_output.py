@@ -173,3 +173,66 @@ def test_error_images_colour_by_the_shared_square_root_scale(tmp_path):
     # and each mode's file shows that mode: "b" is the largest error, the top of the ramp
     img_b = oiio.ImageBuf(str(tmp_path / "error_b.png")).get_pixels(oiio.FLOAT)
     np.testing.assert_allclose(img_b[H // 2, int(0.42 * W), :3], colormaps["inferno"](1.0)[:3], atol=1.5 / 255)
+
+
+# ---- command-line behaviour found by a review of the README against the tool
+def _cli(args, **kw):
+    from meshshade_cli.main import main
+
+    return CliRunner().invoke(main, args, **kw)
+
+
+def test_ico_alone_takes_its_default_level(tmp_path):
+    r = _cli(["render", "sphere", "--ico", "--size", "16", "--modes", "flat", "--no-scores", "--json",
+              "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    scene = json.loads(r.stdout)["scene"]
+    assert scene["tessellation"] == "ico" and scene["triangles"] == 20 * 4 ** 3     # level 3
+
+
+def test_output_files_take_the_umask_mode(tmp_path):
+    import os
+
+    mask = os.umask(0o022)
+    try:
+        r = _cli(["render", "sphere", "--facets", "4", "--size", "16", "--modes", "flat", "--out", str(tmp_path)])
+    finally:
+        os.umask(mask)
+    assert r.exit_code == 0, r.output
+    modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
+    assert modes and all(m == 0o644 for m in modes.values()), modes
+
+
+def test_sweep_writes_to_a_default_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = _cli(["sweep", "sphere", "--facets", "4", "--modes", "flat", "--size", "16", "--jobs", "1",
+              "--repeats", "1"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "out" / "sweep-sphere" / "report.html").exists()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["sweep", "--scene", "examples/sweeps/specular.toml", "--facets", "4"], "--facets cannot be combined with --scene"),
+    (["sweep", "sphere", "--lights", "0"], "--lights needs a positive count, got 0"),
+    (["sweep", "sphere", "--normals", "file"], "--normals file needs a mesh file"),
+    (["profile", "--out", "/proc/meshshade-no"], "cannot write output to /proc/meshshade-no"),
+])
+def test_sweep_and_profile_refuse_bad_input_before_running(args, message, tmp_path):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    if "--scene" in args:
+        args = [str(root / a) if a.endswith(".toml") else a for a in args]
+    if args[0] == "sweep":
+        args = args + ["--out", str(tmp_path / "o")]
+    r = _cli(args)
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o" / "results.sqlite").exists()         # refused before any job
+
+
+def test_view_without_a_display_says_so(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    r = _cli(["view", "sphere"])
+    assert r.exit_code == 2 and "--screenshot" in r.stderr

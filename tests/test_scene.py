@@ -144,8 +144,6 @@ def _write(tmp_path, text):
     ("[material]\nspecular = { model = 'phong', ks = 0.5, exponent = -4 }\n",
      "material.specular.exponent: must be >= 0, got -4"),
     ("[[light]]\ntype = 'directional'\nto_light = [0, 0, 0]\n", "light[0].to_light: must not be zero length"),
-    ("[camera]\neye = [0, 0, 4]\n[[light]]\ntype = 'point'\nposition = [0, 0, 4]\n",
-     "light[0].position: a point light at the eye"),
     ("[fog]\ndensity = 1\n", "fog: unknown key; expected one of camera, light, material, mesh, render, surface"),
     ("[surface]\nshape = 'sphre'\n", "surface.shape: expected one of sphere, cylinder, sine, sine2, got 'sphre'; "
                                       "did you mean 'sphere'?"),
@@ -242,3 +240,16 @@ def test_reference_lighting_matches_the_formula_by_hand(model, projection):
         expect = expect + a * (0.8 * np.maximum(ndl, 0) + spec)
     got = r.reference.image.reshape(-1)
     np.testing.assert_allclose(got[hit], expect[hit], atol=1e-10, rtol=0)
+
+
+def test_a_point_light_at_the_eye_is_a_headlight(tmp_path):
+    # it lights every face the camera sees; the sphere's front pole faces both, so the reference
+    # peaks at kd = 1 there (no falloff)
+    scene = tmp_path / "head.toml"
+    scene.write_text("[surface]\nshape = 'sphere'\n[camera]\neye = [0, 0, 4]\n"
+                     "[[light]]\ntype = 'point'\nposition = [0, 0, 4]\n[render]\nsize = [64, 64]\n")
+    r = CliRunner().invoke(main, ["render", "--scene", str(scene), "--modes", "phong", "--json",
+                                  "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    ref = render(load_scene(scene)).reference.image
+    assert 0.999 < ref.max() <= 1.0 + 1e-12

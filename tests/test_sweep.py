@@ -171,3 +171,19 @@ def test_sweep_over_two_sizes_keeps_both(tmp_path):
     spec = SweepSpec(shape="sphere", facets=(4,), modes=("flat",), sizes=((24, 16), (32, 24)), repeats=1)
     rows = sweep(spec, tmp_path, jobs=1, progress=False)
     assert sorted((r.width, r.height) for r in rows) == [(24, 16), (32, 24)]
+
+
+def test_cli_sweep_of_a_mesh_without_normals_records_angle_normals(tmp_path):
+    import trimesh
+    from click.testing import CliRunner
+
+    from meshshade.sweeps import read_results
+    from meshshade_cli.main import main
+
+    path = tmp_path / "ico.off"                                   # OFF carries no normals
+    path.write_text(trimesh.exchange.off.export_off(trimesh.creation.icosphere(2)))
+    r = CliRunner().invoke(main, ["sweep", str(path), "--decimate", "1,0.5", "--modes", "flat", "--size", "24",
+                                  "--jobs", "1", "--repeats", "1", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    rows = read_results(tmp_path / "o" / "results.sqlite")
+    assert rows and {row.normals for row in rows} == {"angle"}
