@@ -99,28 +99,21 @@ def _check_binary_stl(p: Path) -> None:
                             f"{size} bytes; the file is truncated")
 
 
-def _check_off(p: Path) -> None:
-    """An ASCII OFF header records its vertex and face counts, one per line after it; a file
-    with fewer such lines is truncated (trimesh reads the faces that are there)."""
+def _off_counts(p: Path) -> tuple[int, int] | None:
+    """The vertex and face counts an ASCII OFF header records, or None (not an ASCII OFF)."""
     with open(p, "rb") as fh:
-        text = fh.read().decode("utf-8", errors="replace")
-    lines = [ln.split("#", 1)[0].strip() for ln in text.splitlines()]
-    lines = [ln for ln in lines if ln]
-    if not lines or not lines[0].upper().lstrip("STCN4").startswith("OFF") or "BINARY" in lines[0].upper():
-        return                                         # not an ASCII OFF: trimesh decides
-    tokens = lines[0].split()[1:]                       # counts may follow OFF on its line
-    rest = lines[1:]
-    if len(tokens) < 2:
-        if not rest:
-            return
-        tokens, rest = rest[0].split(), rest[1:]
+        head = fh.read(4096).decode("utf-8", errors="replace")
+    tokens = []
+    for line in head.splitlines():
+        tokens += line.split("#", 1)[0].split()
+        if len(tokens) >= 3:
+            break
+    if not tokens or not tokens[0].upper().lstrip("STCN4").startswith("OFF") or "BINARY" in head[:64].upper():
+        return None
     try:
-        nv, nf = int(tokens[0]), int(tokens[1])
+        return int(tokens[1]), int(tokens[2])
     except (ValueError, IndexError):
-        return
-    if len(rest) < nv + nf:
-        raise MeshLoadError(f"{p}: its header records {nv} vertices and {nf} faces ({nv + nf} lines) but the "
-                            f"file has {len(rest)}; the file is truncated")
+        return None
 
 
 def load_mesh(path) -> LoadedMesh:
@@ -142,8 +135,6 @@ def load_mesh(path) -> LoadedMesh:
         raise MeshLoadError(f"{p}: the file is empty; expected a mesh ({', '.join(FORMATS)})")
     if p.suffix.lower() == ".stl":
         _check_binary_stl(p)
-    elif p.suffix.lower() == ".off":
-        _check_off(p)
     try:
         loaded = trimesh.load(str(p), process=False)
     except Exception as exc:  # trimesh raises many kinds for broken files
@@ -178,6 +169,12 @@ def load_mesh(path) -> LoadedMesh:
     faces = np.concatenate([np.asarray(f).reshape(-1, 3) + o for (_, f, _), o in zip(parts, offsets)]) \
         if any(len(f) for _, f, _ in parts) else np.zeros((0, 3), dtype=np.intp)
     normals = np.concatenate([n for _, _, n in parts]) if all(n is not None for _, _, n in parts) else None
+    counts = _off_counts(p) if p.suffix.lower() == ".off" else None
+    if counts is not None and (len(vertices) < counts[0] or len(faces) < counts[1]):
+        # trimesh reads the faces a cut file still has (a polygon may become several triangles,
+        # so fewer than the header's count means some are missing)
+        raise MeshLoadError(f"{p}: its header records {counts[0]} vertices and {counts[1]} faces but the file "
+                            f"holds {len(vertices)} and {len(faces)}; the file is truncated")
     out = _check(vertices, faces, normals, str(p))
     return LoadedMesh(out.vertices, out.faces, out.normals, p.stem, str(p))
 

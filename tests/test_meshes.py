@@ -142,7 +142,7 @@ def bad(tmp_path_factory):
     ("truncated.ply", "the file may be truncated"),
     ("truncated.stl", "the file is truncated"),
     ("truncated.off", "truncated"),
-    ("short.off", "records 42 vertices and 80 faces (122 lines) but the file has 100; the file is truncated"),
+    ("short.off", "records 42 vertices and 80 faces but the file holds 42 and 58; the file is truncated"),
     ("truncated.glb", "the file may be truncated"),
     ("garbage.ply", "cannot read it as a mesh"),
     ("nan.obj", "vertices are NaN or Inf"),
