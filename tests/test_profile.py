@@ -79,6 +79,11 @@ def test_article_march_takes_the_wrong_branch_past_the_highlight():
     before2 = np.max(np.abs(za2 - z2)[:int(np.argmax(i2)) - 10])
     assert 1.25 < before / before2 < 1.6 and before < 0.05
     assert after > 10 * before and after > 0.2
+    # started past the highlight, the nearest-candidate rule keeps to the circle: the wrong
+    # branch is taken only where the two candidates meet, at I = 1
+    a, b = hi + 100, int(np.flatnonzero(i > 0.05).max())
+    zp, _ = march_article(x[a:b], i[a:b], normals[a], z[a])
+    assert np.max(np.abs(zp - z[a:b])) < 0.01
     zr, _, _ = march_robust(x, i, hi + 100, normals[hi + 100], z[hi + 100])
     assert np.max(np.abs(zr - z)[hi + 50:hi + 300]) < 1e-9             # the robust one does not
 
