@@ -191,3 +191,22 @@ def test_inside_out_mesh_is_not_closed_after_face_normals():
     mesh = Mesh(v, f, -v)
     mesh.face_normals
     assert not mesh.closed
+
+
+def test_a_sum_that_cancels_to_rounding_takes_the_fallback():
+    # two coplanar faces of opposite winding at vertex 0, in rotated frames: their unit normals
+    # cancel only to ~1e-16, and the leftover has no direction; the relative zero test must
+    # treat it as vanished (the largest incident face's normal, counted), not normalise noise
+    import trimesh
+
+    from meshshade.normals import estimate_vertex_normals
+
+    for seed in range(12):
+        rot = trimesh.transformations.random_rotation_matrix(np.random.default_rng(seed).random(3))[:3, :3]
+        v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2.3, 0, 0], [0, 0.7, 0.0]]) @ rot.T
+        f = np.array([[0, 1, 2], [0, 4, 3]])
+        big = np.cross(v[3] - v[0], v[4] - v[0])                 # the larger face, by hand
+        big = -big / np.linalg.norm(big)                         # wound 0, 4, 3
+        n, fallbacks = estimate_vertex_normals(v, f, "uniform")
+        assert fallbacks >= 1
+        np.testing.assert_allclose(n[0], big, atol=1e-12)
