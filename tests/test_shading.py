@@ -548,3 +548,32 @@ def test_spherical_average_of_three_minimises_the_weighted_geodesic_energy():
     want = np.array([math.sin(best[0]) * math.cos(best[1]), math.sin(best[0]) * math.sin(best[1]), math.cos(best[0])])
     q, _, _ = spherical_average(n[:, None, :], wts[:, None], np.array([[0.0, 0, 1]]))
     assert angle_between(q, want[None])[0] < 1e-7
+
+
+def test_phong_in_perspective_keeps_its_digits_for_short_normals_seen_close():
+    """Perspective runs interpolate M = sum_k w_k N_k / z_k, whose length is s Q with Q =
+    sum_k w_k / z_k; the short-normal test must compare the true s (s^2 < 0.01 takes the
+    explicit path), not |M|. Seen from 0.002 away (Q = 500), a lerped normal of length 5e-4
+    has |M|^2 = 0.06, and the run's quadratic form would lose ~1e-16 / s^2 of it. Reference:
+    the same weights, lerped and normalised in extended precision."""
+    from meshshade.camera import Camera
+    from meshshade.mesh import Mesh
+    from meshshade.pipeline import shade_mesh
+
+    half, eps = 6e-4, 5e-4
+    v = np.array([[-half, -half, 0.0], [half, -half, 0.0], [half, half, 0.0], [-half, half, 0.0]])
+    left, right = np.array([1.0, 0.0, eps]), np.array([-1.0, 0.0, eps])        # nearly antiparallel
+    n = np.array([left, right, right, left])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    # an odd width puts pixel centres on x = 0, where the lerp is shortest (length eps)
+    cam = Camera("perspective", eye=(0.0, 1e-4, 0.002), target=(0.0, 1e-4, 0.0), up=(0, 1, 0), size=(65, 48),
+                 fov_deg=40.0, near=1e-3, far=1.0)
+    light = np.array([0.3, 0.2, 1.0]) / math.sqrt(1.13)
+    out = shade_mesh(Mesh(v, np.array([[0, 1, 2], [0, 2, 3]]), n), cam, light, ("phong",), may_cull=False)
+    g = out.gbuffer
+    assert np.allclose(g.perspective_q, 500.0)
+    lerp = np.einsum("kn,knd->nd", g.weights.astype(np.longdouble), n.astype(np.longdouble)[g.corners])
+    s = np.sqrt(np.sum(lerp * lerp, axis=1))
+    assert s.min() < 1e-3 and s.size > 1000
+    ref = np.maximum(lerp @ light.astype(np.longdouble) / s, 0.0)
+    np.testing.assert_allclose(out.modes["phong"].values, ref.astype(np.float64), atol=1e-12, rtol=0)
