@@ -177,7 +177,8 @@ def slerp(p: np.ndarray, r: np.ndarray, t: np.ndarray, fallback: np.ndarray):
     ----------
     p, r : (N, 3) float64 unit vectors.
     t : (N,) float64 in [0, 1].
-    fallback : (N, 3) float64 unit vectors.
+    fallback : (N, 3) float64 unit vectors, or a function of a (N,) bool mask returning
+        the rows it selects (so a caller need not build every row for the rare few used).
 
     Returns
     -------
@@ -193,7 +194,8 @@ def slerp(p: np.ndarray, r: np.ndarray, t: np.ndarray, fallback: np.ndarray):
     c1 = t * np.sinc(t * theta / np.pi) / safe
     q = c0[:, None] * p + c1[:, None] * r
     if anti.any():
-        pa, fa, ta = p[anti], fallback[anti], t[anti]
+        pa, ta = p[anti], t[anti]
+        fa = fallback(anti) if callable(fallback) else fallback[anti]
         w = fa - _dot(fa, pa)[:, None] * pa
         # if the fallback is itself parallel to P, any perpendicular will do
         alt = np.cross(pa, np.where(np.abs(pa[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))

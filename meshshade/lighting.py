@@ -102,10 +102,10 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
     from .shading.modes import _phong_vector, slerp_normals
 
     mesh = ctx.mesh
-    w = gbuf.weights
     need_pos = effects.has_point or (effects.material.specular is not None and camera.projection == "perspective")
     diagnostics = {}
     if mode in ("gouraud", "gouraud-signed"):
+        w = gbuf.weights
         vn, vp = mesh.vertex_normals, mesh.vertices
         view = _view_vectors(camera, vp) if effects.material.specular is not None else None
         tables = {}
@@ -150,6 +150,7 @@ def shade_with_effects(mode: str, gbuf, ctx, effects, camera):
             diagnostics["antiparallel_fallback"] = int(anti.sum())
         pos = None
         if need_pos:
+            w = gbuf.weights
             c = gbuf.corners
             v = mesh.vertices
             pos = w[0][:, None] * v[c[0]] + w[1][:, None] * v[c[1]] + w[2][:, None] * v[c[2]]

@@ -128,6 +128,17 @@ class Mesh:
             self.vertices, self.faces, self.vertices_t, self.faces_t)
         return normals
 
+    def face_normals_of(self, faces: np.ndarray) -> np.ndarray:
+        """(k, 3) float64 unit normals of the faces ``faces`` (k,) intp: rows of
+        ``face_normals`` if that table is built, else computed for these faces alone, by
+        the same arithmetic (the fallbacks of a few hard pixels need not build a table of
+        every face)."""
+        if "face_normals" in self.__dict__:
+            return np.take(self.face_normals, faces, axis=0)
+        from .normals import _face_normals
+
+        return _face_normals(None, None, self.vertices_t, self.faces_t[:, faces], False)[0]
+
     @cached_property
     def closed(self) -> bool:
         """Closed, consistently wound and outward (see ``normals.is_closed``); reuses the

@@ -232,6 +232,61 @@ def _describe(obj) -> str:
     return str(obj) if isinstance(obj, (str, os.PathLike)) else type(obj).__name__
 
 
+def stage_needs(modes, effects=None, *, want_normals: bool = False, projection: str = "orthographic",
+                buffers: bool = False) -> dict[str, list[str]]:
+    """The core stages a frame needs, each with what needs it: the one source of both the
+    plan (``plan``) and what ``shade_mesh`` builds, so the two cannot drift apart.
+
+    Parameters
+    ----------
+    modes : sequence of registered mode names
+    effects : meshshade.scene.Effects or None (None, or simple: the fast scalar passes)
+    want_normals : the explicit per-pixel normals are wanted (scores or the G-buffer file)
+    projection : "orthographic" or "perspective"
+    buffers : the G-buffer file is written (its depth interpolates with the weights)
+
+    Returns
+    -------
+    dict stage name -> list of str (the modes or uses that need it)
+    """
+    needs: dict[str, list[str]] = {}
+
+    def add(stage, why):
+        needs.setdefault(stage, [])
+        if why not in needs[stage]:
+            needs[stage].append(why)
+
+    simple = effects is None or effects.simple
+    if simple:
+        for m in modes:
+            for n in sorted(MODES[m].needs):
+                add(n, m)
+        if want_normals and "phong" in modes:
+            add("weights", "phong's per-pixel normals")
+    else:
+        # the general lighting path (``lighting.shade_with_effects``): per-pixel weights and
+        # corners, its own vertex lighting; no runs, no scalar N.L tables, no edge tables
+        spec = effects.material.specular is not None
+        need_pos = effects.has_point or (spec and projection == "perspective")
+        for m in modes:
+            if m == "flat":
+                add("face-normals", "flat under the scene's lighting")
+            elif m.startswith("gouraud") or m in ("phong", "spherical"):
+                add("weights", f"{m} under the scene's lighting")
+            if m == "spherical":
+                add("face-normals", "spherical")
+            if not m.startswith("gouraud") and need_pos:       # lit per pixel, at the pixel
+                add("weights", "the interpolated positions")
+    if buffers:
+        add("weights", "the G-buffer file's depth")
+    if projection == "perspective":
+        # perspective-correct interpolation: everything but flat interpolates across faces
+        users = [m for m in modes if m != "flat"] + (["the per-pixel weights"] if "weights" in needs else [])
+        for u in users:
+            add("weights:perspective", u)
+    return needs
+
+
 def plan(request: RenderRequest) -> tuple[Stage, ...]:
     """The stages ``render(request)`` will run, in order, each with its reason.
 
@@ -239,10 +294,8 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
     perspective weights only for a perspective camera; vertex lighting only
     for Gouraud modes; the reference and scores only unless ``scores=False``.
     """
-    needs: dict[str, list[str]] = {}
-    for m in request.modes:
-        for n in sorted(MODES[m].needs):
-            needs.setdefault(n, []).append(m)
+    needs = stage_needs(request.modes, request.effects, want_normals=request.scores or request.buffers,
+                        projection=request.projection, buffers=request.buffers)
     if request.mesh is None:
         stages = [Stage("tessellate", f"{request.shape} at {request.facets} facets")]
     else:
@@ -254,17 +307,15 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
         stages.append(Stage(f"normals:{request.normals}", why))
     elif request.normals is None:
         stages.append(Stage("normals:file-or-angle", "the file's normals if it has them, else angle-weighted"))
-    if "face-normals" in needs or not request.effects.simple:
-        stages.append(Stage("face-normals", "needed by " + ", ".join(needs.get("face-normals", []) + (
-            [] if request.effects.simple else ["the scene's lighting"])) +
-            " (before rasterizing: closedness, for culling, reuses their cross products)"))
+    if "face-normals" in needs:
+        stages.append(Stage("face-normals", "needed by " + ", ".join(needs["face-normals"]) +
+                            " (before rasterizing: closedness, for culling, reuses their cross products)"))
     stages.append(Stage("rasterize", "every mode shades the G-buffer"))
-    if request.projection == "perspective":
-        stages.append(Stage("weights:perspective", "perspective camera: perspective-correct interpolation"))
-    if not request.effects.simple:
-        needs.setdefault("weights", []).append("the scene's lighting")
+    if "weights:perspective" in needs:
+        stages.append(Stage("weights:perspective", "perspective camera: perspective-correct interpolation, for "
+                            + ", ".join(needs["weights:perspective"])))
     why = {"vertex-light": "Gouraud's vertex intensities, for ",
-           "vertex-dot-light": "N.L at the vertices: Duff's numerator (Phong) and the slerp's edge ends, for ",
+           "vertex-dot-light": "N.L at the vertices: the slerp's edge ends, for ",
            "runs": "G-buffer runs (one face, one row), set up once and expanded along the row, for ",
            "edge-angles": "corner-normal angles of the faces drawn (each face's once per mesh), for ",
            "weights": "per-pixel barycentric weights, for "}
@@ -401,9 +452,7 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
     clock = clock or _Clock()
     modes = resolve_modes(modes)
     light = np.asarray(_unit_light(light))
-    needs = set().union(*(MODES[m].needs for m in modes))
-    if effects is not None and not effects.simple:
-        needs |= {"face-normals", "weights"}
+    needs = stage_needs(modes, effects, want_normals=want_normals, projection=camera.projection)
     proj = camera.project(mesh.vertices)
     if camera.projection == "perspective" and np.any(proj.depth <= camera.near):
         raise ValueError(
@@ -439,8 +488,12 @@ def shade_mesh(mesh, camera: Camera, light, modes, may_cull: bool = True, want_n
         with clock("edge-angles"):
             # the rows of the faces drawn: a fresh mesh's first frame computes no others
             tables = mesh.edge_tables_for(gbuf.runs.face)
-    with clock("vertex-light"):
-        vlight = mesh.vertex_normals @ light if needs & {"vertex-light", "vertex-dot-light"} else None
+    vlight = None
+    for stage in ("vertex-light", "vertex-dot-light"):       # one table, timed as the stage planned
+        if stage in needs:
+            with clock(stage):
+                vlight = mesh.vertex_normals @ light
+            break
     ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals,
                        edge_tables=tables)
     results, mode_times = {}, {}
@@ -511,6 +564,9 @@ def render(request: RenderRequest) -> RenderResult:
                         effects=None if fx.simple else fx)
     gbuf, results, mode_times = shaded.gbuffer, shaded.modes, shaded.mode_time_s
     diagnostics.update(shaded.diagnostics)
+    if request.buffers:
+        with clock("weights"):           # the G-buffer file's depth interpolates with them
+            gbuf.weights
     coverage = gbuf.mask.astype(np.float64)
     if n_ss > 1:
         with clock("supersample"):

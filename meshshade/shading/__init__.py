@@ -120,7 +120,7 @@ register("gouraud", {"vertex-light", "runs"}, False, "shade_gouraud",
          "classic Gouraud: vertex intensities clipped at 0, then interpolated")
 register("gouraud-signed", {"vertex-light", "runs"}, False, "shade_gouraud_signed",
          "the article's Gouraud: unclipped N.L interpolated, clipped per pixel")
-register("phong", {"vertex-dot-light", "runs"}, True, "shade_phong",
+register("phong", {"runs"}, True, "shade_phong",
          "Phong normal interpolation: components interpolated, then renormalised")
 register("slerp", {"vertex-dot-light", "edge-angles", "runs"}, True, "shade_slerp",
          "equal-angle interpolation, scanline form (edges, then span)")

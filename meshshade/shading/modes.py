@@ -233,8 +233,10 @@ def _phong_vector(gbuf, ctx, idx=None):
     """Explicit Phong normals (k, 3) for pixels ``idx`` (all when None), flipped on back faces."""
     sel = slice(None) if idx is None else idx
     weights = gbuf.weights if idx is None else gbuf.weights_at(idx)
-    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), weights,
-                            np.take(ctx.mesh.face_normals, gbuf.face[sel], axis=0))
+    # the face-normal fallback only where the lerp is short (rare): no per-mesh table for it
+    n, short = phong_normal(_corner_normals(gbuf, ctx, idx), weights, np.zeros(3))
+    if short.any():
+        n[short] = ctx.mesh.face_normals_of(gbuf.face[sel][short])
     return _toward_viewer(gbuf, n, idx), short
 
 
@@ -389,7 +391,10 @@ def slerp_normals(gbuf, ctx, idx=None):
     ends, u, v, s = scanline_parameters(gbuf, idx)
     vn = ctx.vertex_normals
     face = gbuf.face if idx is None else gbuf.face[idx]
-    fb, _ = normalize(np.take(ctx.mesh.face_normals, face, axis=0), fallback=np.array([0.0, 0.0, 1.0]))
+
+    def fb(rows):     # the face normal, for the (rare) antiparallel ends only
+        return normalize(ctx.mesh.face_normals_of(face[rows]), fallback=np.array([0.0, 0.0, 1.0]))[0]
+
     n_long, a1 = slerp(np.take(vn, ends[0], axis=0), np.take(vn, ends[1], axis=0), u, fb)
     n_short, a2 = slerp(np.take(vn, ends[2], axis=0), np.take(vn, ends[3], axis=0), v, fb)
     n, a3 = slerp(n_long, n_short, s, fb)
