@@ -151,8 +151,15 @@ def lerp_length(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
     At t = 1/2 this is cos(theta/2), which vanishes only at theta = pi (the
     article's Figure 8 caption says pi/2; the formula says pi).
+
+    Evaluated as sqrt((1 - 2t)^2 + 4 t (1 - t) cos^2(theta / 2)), the same quantity with no
+    cancellation: the form above loses digits as s -> 0 (relative error 4e-5 at
+    theta = pi - 1e-6, t = 1/2).
     """
-    return np.sqrt(np.maximum(0.0, 1.0 - 2.0 * t * (1.0 - t) * (1.0 - np.cos(theta))))
+    t = np.asarray(t, dtype=np.float64)
+    c = np.cos(0.5 * np.asarray(theta, dtype=np.float64))
+    u = 1.0 - 2.0 * t
+    return np.sqrt(u * u + 4.0 * t * (1.0 - t) * c * c)
 
 
 def slerp(p: np.ndarray, r: np.ndarray, t: np.ndarray, fallback: np.ndarray):

@@ -82,7 +82,9 @@ class Mesh:
 
     @classmethod
     def from_arrays(cls, vertices, faces, vertex_normals) -> "Mesh":
-        """Build from array-likes, validating shapes (the public boundary)."""
+        """Build from array-likes, validating them (the public boundary): shapes, index
+        range, finite values, and unit vertex normals (every mode assumes |N| = 1: Gouraud
+        lights N as given, Phong renormalises, so a non-unit normal would make them disagree)."""
         v = np.ascontiguousarray(vertices, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.intp)
         n = np.ascontiguousarray(vertex_normals, dtype=np.float64)
@@ -94,6 +96,17 @@ class Mesh:
             raise ValueError(f"vertex_normals must match vertices {v.shape}, got {n.shape}")
         if f.size and (f.min() < 0 or f.max() >= len(v)):
             raise ValueError(f"face indices must lie in [0, {len(v) - 1}], got [{f.min()}, {f.max()}]")
+        for name, a in (("vertices", v), ("vertex_normals", n)):
+            bad = ~np.isfinite(a).all(axis=1)
+            if bad.any():
+                raise ValueError(f"{name} must be finite; {int(bad.sum())} rows are NaN or Inf (first: row "
+                                 f"{int(np.flatnonzero(bad)[0])})")
+        length = np.sqrt(np.einsum("ij,ij->i", n, n))
+        off = np.abs(length - 1.0) > 1e-6
+        if off.any():
+            raise ValueError(f"vertex_normals must be unit vectors; {int(off.sum())} have lengths from "
+                             f"{length[off].min():.6g} to {length[off].max():.6g} (normalise them first, e.g. "
+                             "with meshshade.kernels.normalize)")
         return cls(v, f, n)
 
     @cached_property

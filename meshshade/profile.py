@@ -208,10 +208,16 @@ def march_robust(x, intensity, start: int, start_normal, start_height, light=LIG
             step = 0.0 if prev2 is None else angle(prev) - angle(prev2)
             pa = angle(prev) + step
             predicted = np.array([math.sin(pa), math.cos(pa)])
-            if i[nxt] >= 1.0 - eps or i[nxt] <= eps:
-                flags[nxt] = FLAG_HIGHLIGHT if i[nxt] >= 1.0 - eps else FLAG_SHADOW
-                crossed_shadow |= flags[nxt] == FLAG_SHADOW
-                cand = predicted                          # extrapolate, and say so
+            if i[nxt] >= 1.0 - eps:
+                # at the highlight both candidates are (within acos(1 - eps) ~ 4.5e-5 rad of) L
+                # itself: take the one nearer the prediction, and flag the sample, since which
+                # side of L the normal lies on is not measured there
+                flags[nxt] = FLAG_HIGHLIGHT
+                cand = max((plus[nxt], minus[nxt]), key=lambda c: float(np.dot(c, predicted)))
+            elif i[nxt] <= eps:
+                flags[nxt] = FLAG_SHADOW
+                crossed_shadow = True
+                cand = predicted                          # no normal is determined: extrapolate, and say so
             else:
                 options = [c for c in (plus[nxt], minus[nxt]) if c[1] > 0]   # facing the viewer only
                 if not options:

@@ -204,3 +204,13 @@ def test_normalize_beyond_the_squared_overflow():
     u, bad = normalize(np.array([[1e200, 1e200, 0.0], [3e300, 0, 4e300]]))
     assert not bad.any()
     np.testing.assert_allclose(u, [[2 ** -0.5, 2 ** -0.5, 0], [0.6, 0, 0.8]], atol=1e-15)
+
+
+def test_lerp_length_keeps_its_digits_near_pi():
+    # s(1/2, pi - d) = cos((pi - d) / 2) = sin(d / 2), the closed form; 1 - 2t(1-t)(1 - cos theta)
+    # as written cancels to a relative error of 4e-5 at d = 1e-6
+    for d in (1e-3, 1e-6, 1e-9):
+        assert lerp_length(np.array([0.5]), np.array([math.pi - d]))[0] == pytest.approx(math.sin(d / 2), rel=1e-6)
+    t = np.linspace(0, 1, 11)
+    theta = np.full(11, 1.3)
+    np.testing.assert_allclose(lerp_length(t, theta), np.sqrt(1 - 2 * t * (1 - t) * (1 - math.cos(1.3))), rtol=1e-15)

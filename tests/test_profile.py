@@ -147,3 +147,22 @@ def test_implied_surface_error_figure_converges():
     errs = [implied_error("sine", f, "phong") for f in (8, 16, 32)]
     assert errs[0] > errs[1] > errs[2]
     assert 2.5 < errs[1] / errs[2] < 6.0, errs
+
+
+def test_robust_march_stays_on_a_circle_through_a_sample_exactly_at_the_highlight():
+    # at I = 1 both candidate normals are L itself (to acos(I)'s conditioning there, ~1e-8
+    # rad); extrapolating instead, as the march does in shadow, left every later sample ~4e-6 off
+    n, r = 1025, 1.0
+    x = np.linspace(-r + 1e-3, r - 1e-3, n)
+    hi = int(np.argmin(np.abs(x + r / math.sqrt(2))))
+    x = x - (x[hi] + r / math.sqrt(2))                                 # a sample exactly at x = -r/sqrt 2
+    z = np.sqrt(r * r - x * x)
+    normals = np.stack([x, z], 1) / r
+    i = np.maximum(normals @ LIGHT_2D, 0.0)
+    assert i[hi] > 1 - 1e-15
+    k = int(np.searchsorted(x, -0.3))
+    zr, _, flags = march_robust(x, i, k, normals[k], z[k])
+    assert flags[hi] == 1                                              # flagged: the side of L is not measured
+    lit = (flags == 0) & (i > 0)
+    assert lit[hi + 1:].sum() > 100
+    assert np.max(np.abs(zr - z)[lit]) < 1e-9

@@ -355,3 +355,17 @@ def test_the_finiteness_invariant_sees_nan_and_inf_and_not_a_large_sum():
     v[[2, 3]] = [np.inf, -np.inf]                                 # inf - inf: the sum is NaN
     with pytest.raises(RuntimeError, match="2 non-finite values"):
         _require_finite("shade:x", v)
+
+
+@pytest.mark.parametrize("normals,message", [
+    ([[0, 0, 2.0], [0, 0, 1.0], [0, 0, 1.0]], "vertex_normals must be unit vectors; 1 have lengths from 2 to 2"),
+    ([[0, 0, 1e-300], [0, 0, 1.0], [0, 0, 1.0]], "vertex_normals must be unit vectors"),
+    ([[0, 0, np.nan], [0, 0, 1.0], [0, 0, 1.0]], "vertex_normals must be finite; 1 rows are NaN or Inf"),
+])
+def test_mesh_from_arrays_refuses_normals_no_mode_could_agree_on(normals, message):
+    # Gouraud lights N as given and Phong renormalises: a length-2 normal made them disagree
+    # (2.0 against 1.0), and a NaN one reached the shading as an internal error
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        Mesh.from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], normals)
+    with pytest.raises(ValueError, match="vertices must be finite"):
+        Mesh.from_arrays([[0, 0, np.inf], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], [[0, 0, 1.0]] * 3)
