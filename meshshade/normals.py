@@ -27,8 +27,12 @@ __all__ = ["WEIGHTINGS", "corner_weights", "estimate_vertex_normals", "face_norm
 
 WEIGHTINGS = ("uniform", "area", "angle", "max")
 
-#: Welding tolerance, as a fraction of the bounding-box diagonal.
-WELD_TOL = 1e-9
+#: Welding tolerance, as a fraction of the bounding-box diagonal: positions closer than this
+#: are one point. Coarser than float32's resolution (6e-8 of a coordinate), because mesh files
+#: often store float32 and a seam's two copies then differ by a few of its ulps (a tube built
+#: with float32 trig: 1.7e-7 apart on radius 1; at 1e-9 they stayed apart, and the seam's
+#: angle-weighted normals were 11 degrees off).
+WELD_TOL = 1e-6
 
 #: Faces per batch in the per-mesh tables (face normals, closedness, edge angles):
 #: bounds their temporaries on meshes of millions of faces, and keeps them in cache
@@ -45,8 +49,8 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     ----------
     vertices : (V, 3) float64
     rel_tol : float
-        Positions closer than ``rel_tol * diagonal`` (on a grid of that pitch)
-        are the same point.
+        Positions closer than ``rel_tol * diagonal`` are the same point (transitively: a
+        chain of such neighbours is one point).
 
     Returns
     -------
@@ -58,7 +62,31 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     vt = _rows(v, np.float64)                        # axis reductions on rows are faster
     lo, hi = vt.min(axis=1), vt.max(axis=1)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
-    q = np.round((v - lo) / (diag * rel_tol)).astype(np.int64)
+    tol = diag * rel_tol
+    # 1. a grid finer than the tolerance merges the (many) exact and near-exact duplicates
+    #    with one lexsort; two neighbours can still fall either side of a cell boundary
+    ids = _grid_ids(v, lo, tol / 8)
+    first = np.zeros(int(ids.max()) + 1, dtype=np.intp)
+    first[ids] = np.arange(len(ids))
+    # 2. so pairs of cells with points within the tolerance are found by a k-d tree over one
+    #    point per cell and joined by connected components (scipy; both in C)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(v[first]).query_pairs(tol, output_type="ndarray")
+    if len(pairs):
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        m = len(first)
+        graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+        _, label = connected_components(graph, directed=False)
+        ids = label[ids].astype(np.intp)
+    return ids
+
+
+def _grid_ids(v: np.ndarray, lo: np.ndarray, pitch: float) -> np.ndarray:
+    """Ids (V,) intp of the grid cells of side ``pitch`` (from ``lo``) holding each vertex."""
+    q = np.round((v - lo) / pitch).astype(np.int64)
     # group equal rows with one lexsort (much faster than np.unique(axis=0))
     if q.max(initial=0) < (1 << 31):          # x and y pack into one int64 key: two sort keys
         order = np.lexsort((q[:, 2], (q[:, 0] << 31) | q[:, 1]))

@@ -1,5 +1,7 @@
 """Estimated vertex normals: weightings, welding, fallbacks, closedness."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -210,3 +212,41 @@ def test_a_sum_that_cancels_to_rounding_takes_the_fallback():
         n, fallbacks = estimate_vertex_normals(v, f, "uniform")
         assert fallbacks >= 1
         np.testing.assert_allclose(n[0], big, atol=1e-12)
+
+
+def test_weld_joins_neighbours_across_a_grid_cell_boundary():
+    # two copies 2e-12 apart, either side of a boundary of the first pass's grid: the k-d tree
+    # pass joins them (a grid alone splits such a pair however fine or coarse it is)
+    from meshshade.normals import WELD_TOL, weld
+
+    diag = math.sqrt(3.0)
+    pitch = diag * WELD_TOL / 8
+    x = (round(0.5 / pitch) + 0.5) * pitch
+    v = np.array([[0, 0, 0], [1, 1, 1], [x - 1e-12, 0.5, 0.5], [x + 1e-12, 0.5, 0.5], [x + 1e-3, 0.5, 0.5]])
+    ids = weld(v)
+    assert ids[2] == ids[3] and len(set(ids.tolist())) == 4
+
+
+def test_float32_seams_weld_and_keep_their_normals():
+    # a tube whose seam column is duplicated, with float32 positions as a mesh file stores them:
+    # the copies differ by ~1.7e-7 (float32's sin(2 pi)); unwelded, the seam's angle-weighted
+    # normals were 11 degrees off the radial direction
+    from meshshade.normals import estimate_vertex_normals
+
+    nu, nv = 16, 4
+    th = np.linspace(0.0, 2 * np.pi, nu + 1)
+    y = np.linspace(-1.0, 1.0, nv + 1)
+    t, yy = np.meshgrid(th, y)
+    t32 = t.astype(np.float32)
+    v = np.c_[np.cos(t32).ravel(), yy.ravel(), np.sin(t32).ravel()].astype(np.float32).astype(np.float64)
+    faces = []
+    for j in range(nv):
+        for i in range(nu):
+            a = j * (nu + 1) + i
+            faces += [[a, a + nu + 1, a + 1], [a + 1, a + nu + 1, a + nu + 2]]
+    n, _ = estimate_vertex_normals(v, np.array(faces), "angle")
+    radial = np.c_[v[:, 0], np.zeros(len(v)), v[:, 2]]
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    err = np.degrees(np.arccos(np.clip(np.abs(np.sum(n * radial, axis=1)), -1, 1)))
+    seam = np.r_[np.arange(0, len(v), nu + 1), np.arange(nu, len(v), nu + 1)]
+    assert err[seam].max() < 1e-3 and err.max() < 1e-3
