@@ -175,9 +175,14 @@ def corner_weights(vertices: np.ndarray, faces: np.ndarray, weighting: str) -> n
             ang = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
             w = ang[:, None] * fn
         else:
-            l2 = np.einsum("ij,ij->i", e1, e1) * np.einsum("ij,ij->i", e2, e2)
-            ok = l2 > 0
-            w = np.where(ok[:, None], cross / np.where(ok, l2, 1.0)[:, None], cross)
+            # Max: (e1 x e2) / (|e1|^2 |e2|^2) = (u1 x u2) / (|e1| |e2|) with unit edges u, which
+            # neither overflows nor underflows where the squared lengths would (edges of 1e-155:
+            # |e1|^2 |e2|^2 is 0 there); a zero-length edge contributes nothing
+            l1, l2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
+            ok = (l1 > 0) & (l2 > 0)
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                u = np.cross(e1 / l1[:, None], e2 / l2[:, None]) / (l1 * l2)[:, None]
+            w = np.where((ok & np.isfinite(u).all(axis=1))[:, None], u, 0.0)
         out[:, k] = np.where(np.any(fn != 0, axis=1)[:, None], w, 0.0)   # degenerate faces contribute nothing
     return out
 
@@ -205,10 +210,19 @@ def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: 
     f = np.asarray(faces, dtype=np.intp)
     ids = weld(v)
     n_ids = int(ids.max()) + 1 if len(ids) else 0
+    if n_ids < len(v):
+        # the faces as welding sees them: each vertex at its welded point, so an edge shorter
+        # than the weld tolerance is zero-length (its face degenerate, contributing nothing)
+        # instead of an edge of 1e-155 whose Max weight 1 / |e|^2 overflows
+        first = np.zeros(n_ids, dtype=np.intp)
+        first[ids] = np.arange(len(ids))
+        v = v[first][ids]
     tri = v[f]                                              # (F, 3, 3)
     fn = face_normals(v, f)                                 # (F, 3)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     w = corner_weights(v, f, weighting)                     # (F, 3, 3)
+    if weighting == "max":
+        w = _guard_max(w, corner_weights(v, f, "area"), f, ids, n_ids, fn)
     acc = np.zeros((n_ids, 3))
     mag = np.zeros(n_ids)                                   # sum of |weight|, for a relative zero test
     for k in range(3):                                      # the three corners of every face at once
@@ -232,6 +246,29 @@ def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: 
     referenced = np.zeros(n_ids, dtype=bool)
     referenced[ids[f.ravel()]] = True
     return unit[ids], int(np.count_nonzero(used & referenced))
+
+
+def _guard_max(w_max, w_area, f, ids, n_ids, fn):
+    """Max's weights with NUMERICS.md's guards: a face inverted against its corner's
+    area-weighted normal contributes nothing (Max's 1 / |e|^2 would let a small flipped face
+    turn the vertex over), and a vertex whose Max sum still opposes its area-weighted sum (or
+    is not finite) takes the area weights. (F, 3, 3) in and out."""
+    area_sum = np.zeros((n_ids, 3))
+    for k in range(3):
+        np.add.at(area_sum, ids[f[:, k]], w_area[:, k])
+    out = w_max.copy()
+    for k in range(3):
+        inverted = np.einsum("ij,ij->i", fn, area_sum[ids[f[:, k]]]) < 0
+        out[inverted, k] = 0.0
+    max_sum = np.zeros((n_ids, 3))
+    for k in range(3):
+        np.add.at(max_sum, ids[f[:, k]], out[:, k])
+    bad = ~np.isfinite(max_sum).all(axis=1) | (np.einsum("ij,ij->i", max_sum, area_sum) <= 0)
+    if bad.any():
+        for k in range(3):
+            sel = bad[ids[f[:, k]]]
+            out[sel, k] = w_area[sel, k]
+    return out
 
 
 def _rows(a, dtype) -> np.ndarray:

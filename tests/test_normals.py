@@ -250,3 +250,41 @@ def test_float32_seams_weld_and_keep_their_normals():
     err = np.degrees(np.arccos(np.clip(np.abs(np.sum(n * radial, axis=1)), -1, 1)))
     seam = np.r_[np.arange(0, len(v), nu + 1), np.arange(nu, len(v), nu + 1)]
     assert err[seam].max() < 1e-3 and err.max() < 1e-3
+
+
+@pytest.mark.parametrize("e", [1e-1, 1e-3, 1e-5])
+def test_max_weights_ignore_a_small_inverted_face(e):
+    # a flat fan (normal +z) with one small face wound the wrong way: Max's 1 / |e|^2 made that
+    # face outweigh the rest and turned vertex 0 over (0, 0, -1); NUMERICS.md: guard inverted faces
+    from meshshade.normals import estimate_vertex_normals
+
+    k = 7
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    rad = np.ones(k)
+    rad[0] = rad[1] = e
+    v = np.vstack([[0, 0, 0.0], np.c_[rad * np.cos(ang), rad * np.sin(ang), np.zeros(k)]])
+    f = np.array([[0, 1 + i, 1 + (i + 1) % k] for i in range(k)])
+    f[0] = f[0][::-1]
+    for weighting in ("area", "angle", "max"):
+        n, _ = estimate_vertex_normals(v, f, weighting)
+        np.testing.assert_allclose(n[0], [0, 0, 1], atol=1e-12, err_msg=weighting)
+
+
+def test_edges_shorter_than_the_weld_tolerance_do_not_overflow_max_weights():
+    # a cone fan with two rim vertices d from the apex: below the weld tolerance they are the
+    # apex (their faces collapse and contribute nothing), so the normal is the same finite one
+    # for every such d as for d = 0; at d = 1e-155 Max's 1 / |e|^2 overflowed to inf
+    from meshshade.normals import estimate_vertex_normals
+
+    k = 8
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    out = []
+    for d in (1e-100, 1e-155, 1e-160, 0.0):
+        rad = np.ones(k)
+        rad[[0, 1]] = d
+        v = np.vstack([[0, 0, 0.0], np.c_[rad * np.cos(ang), rad * np.sin(ang), -0.3 * (rad > 0.5)]])
+        f = np.array([[0, 1 + i, 1 + (i + 1) % k] for i in range(k)])
+        n, _ = estimate_vertex_normals(v, f, "max")
+        assert np.all(np.isfinite(n))
+        out.append(n[0])
+    np.testing.assert_allclose(out, np.broadcast_to(out[-1], (4, 3)), atol=1e-12)
