@@ -105,7 +105,8 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray, vertices_t: np.ndarray
     """Unit geometric face normals (F, 3) float64; zero for degenerate faces.
 
     The threshold for "degenerate" is relative: |e1 x e2| must exceed
-    1e-14 * |e1| |e2|, so it holds at any coordinate scale.
+    1e-14 * |e1| |e2|, so it holds at any coordinate scale whose squared edge products
+    stay in float64's range: edges between about 1e-75 and 1e75 (README, Known limitations).
 
     ``vertices_t`` (3, V) float64 and ``faces_t`` (3, F) intp, contiguous, are the
     transposed arrays when the caller has them cached (``Mesh``): on a mesh of millions
