@@ -151,6 +151,14 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
     normals0 = rows[0].normals
     base = [r for r in rows if (r.width, r.height) == size0 and r.normals == normals0]
     n_lights = len({r.light_index for r in base})
+    combos = sorted({((r.width, r.height), r.normals) for r in rows})
+    # the figures and tables show one (size, normals) combination; say which, when there are more
+    shown = ("" if len(combos) == 1 else
+             f" Sections 1 to 5 and the contact sheet show {size0[0]}x{size0[1]} with {normals0} normals, one of "
+             f"{len(combos)} (size, normals) combinations in this sweep; every row is in the table of all results.")
+    # a decimation sweep's full-resolution level is scored against itself (round-off PSNRs of
+    # 300 dB and more): it is no level of detail, and would dominate every fit
+    reference_level = {r.facets for r in base if decimation and r.decimate == 1.0}
     # per (mode, facets): scores averaged over lights (in MSE), median time
     agg = {}
     for (m, f), rs in _group(base, lambda r: (r.mode, r.facets)).items():
@@ -187,11 +195,12 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
                      "Solid lines score the pixels both the mesh and the true surface cover; dashed lines "
                      "score the full frame, where the silhouette (the polygon's outline is not the curve's) "
                      "caps every mode near +6 dB per doubling." + (f" Scores are averaged over {n_lights} "
-                                                                    "lights (in MSE)." if n_lights > 1 else "")))
+                                                                    "lights (in MSE)." if n_lights > 1 else "")
+                     + shown))
     # 2. fitted convergence order
     trs = []
     for m in modes:
-        fs = [f for f in facets if (m, f) in agg]
+        fs = [f for f in facets if (m, f) in agg and f not in reference_level]
         # the orders are asymptotic: fit from 16 facets up when three or more counts are there
         if not decimation and len([f for f in fs if f >= 16]) >= 3:
             fs = [f for f in fs if f >= 16]
@@ -214,17 +223,24 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
                      + "Gouraud converges more slowly where the shadow boundary "
                      "falls inside facets, because clipping puts a kink there."))
     # 3. accuracy against time, with the Pareto front
+    # exact results (PSNR = inf) count: they reach every target and top the front; they are
+    # drawn on a line 10 dB above the best finite score
     points = [Point(m, f, agg[m, f]["psnr_surface"], agg[m, f]["standalone_ms"]) for (m, f) in agg
-              if math.isfinite(agg[m, f]["psnr_surface"])]
+              if not math.isnan(agg[m, f]["psnr_surface"])]
     front = pareto_front(points)
+    finite = [p.psnr for p in points if math.isfinite(p.psnr)]
+    cap = (max(finite) if finite else 0.0) + 10.0
+    drawn = lambda p: p.psnr if math.isfinite(p.psnr) else cap  # noqa: E731
     fig = _figure(7, 4.5)
     ax = fig.add_subplot(1, 1, 1)
     for m in modes:
         pts = [p for p in points if p.mode == m]
-        ax.plot([p.ms for p in pts], [p.psnr for p in pts], "o", label=m)
+        ax.plot([p.ms for p in pts], [drawn(p) for p in pts], "o", label=m)
         for p in pts:
-            ax.annotate(str(p.facets), (p.ms, p.psnr), fontsize=6, xytext=(3, 2), textcoords="offset points")
-    ax.plot([p.ms for p in front], [p.psnr for p in front], "k-", lw=2, alpha=0.5, label="Pareto front")
+            ax.annotate(str(p.facets), (p.ms, drawn(p)), fontsize=6, xytext=(3, 2), textcoords="offset points")
+    if len(finite) < len(points):
+        ax.axhline(cap, color="0.5", lw=0.8, ls=":", label="exact (PSNR = inf)")
+    ax.plot([p.ms for p in front], [drawn(p) for p in front], "k-", lw=2, alpha=0.5, label="Pareto front")
     ax.set_xscale("log")
     ax.set_xlabel("standalone time: raster + shade (ms, log)")
     ax.set_ylabel("surface PSNR (dB)")
@@ -245,10 +261,10 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None) -> Pa
             items.append(f"<li>{t:g} dB: no measured combination reaches it.</li>")
             continue
         b = ans["best"]
-        others = [f"{m} needs {p.facets} facets, {p.ms:.1f} ms" if p else f"{m} does not reach it"
+        others = [f"{m} needs {p.facets} {axis}, {p.ms:.1f} ms" if p else f"{m} does not reach it"
                   for m, p in ans["per_mode"].items() if m != b.mode]
-        items.append(f"<li><b>{t:g} dB: {b.mode} at {b.facets} facets, {b.ms:.1f} ms</b> &mdash; "
-                     + "; ".join(others) + "</li>")
+        items.append(f"<li><b>{t:g} dB: {b.mode} at {b.facets} {axis}, {b.ms:.1f} ms</b>"
+                     + (" &mdash; " + "; ".join(others) if others else "") + "</li>")
     sections.append(("The cheapest way to reach a target", "<ul>" + "".join(items) + "</ul>",
                      "Only measured combinations count; nothing is interpolated."))
     # 5. error by region
@@ -299,11 +315,11 @@ def _sweep_meta(db) -> dict:
 
     con = sqlite3.connect(db)
     try:
-        n_jobs, workers, repeats, mesh, effects = con.execute(
-            "SELECT count(*), max(workers), max(repeats), max(mesh), max(effects) FROM jobs").fetchone()
+        n_jobs, workers, repeats, mesh, effects, params = con.execute(
+            "SELECT count(*), max(workers), max(repeats), max(mesh), max(effects), max(params) FROM jobs").fetchone()
         lights = [json.loads(x) for (x,) in con.execute("SELECT DISTINCT light FROM jobs ORDER BY light_index")]
         return {"jobs": n_jobs, "max_workers": workers, "repeats": repeats, "lights": lights, "mesh": mesh,
-                "effects": json.loads(effects) if effects else None}
+                "effects": json.loads(effects) if effects else None, "params": json.loads(params) if params else {}}
     finally:
         con.close()
 
@@ -338,8 +354,9 @@ def _contact_sheet(rows, modes, facets, contact_facets, figdir, meta=None) -> st
                                        size=size, modes=tuple(modes), light=light, effects=effects,
                                        normals=None if r0.normals == "file" else r0.normals))
         else:
-            res = render(RenderRequest(shape=r0.shape, facets=f, size=size, modes=tuple(modes), normals=r0.normals,
-                                       light=light, effects=effects))
+            res = render(RenderRequest(shape=r0.shape, params=dict((meta or {}).get("params") or {}), facets=f,
+                                       size=size, modes=tuple(modes), normals=r0.normals, light=light,
+                                       effects=effects))
         errs = {m: np.abs(res.modes[m].image - res.reference.image) for m in modes}
         vmax = max(float(e[res.surface_mask].max()) if res.surface_mask.any() else 0 for e in errs.values()) or 1e-12
         for j, m in enumerate(modes + ["reference"]):

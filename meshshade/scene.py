@@ -325,6 +325,11 @@ def load_sweep_scene(path):
     p = Path(path)
     ctx = _Ctx(p)
     data = _read(p)
+    if "camera" in data:
+        # a sweep's jobs use the default camera framing each shape (README, Known limitations):
+        # a [camera] block would be silently dropped, so it is refused instead
+        ctx.fail("camera", "a sweep scene uses the default camera; a [camera] block is for meshshade render "
+                           "--scene")
     s = dict(data.get("surface", {}))
     r = dict(data.get("render", {}))
     facets = s.pop("facets", [16])

@@ -23,7 +23,7 @@ import math
 import os
 import sqlite3
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +71,7 @@ class Job:
     decimate: float | None = None
     material: object = None
     samples_per_pixel: int = 1
+    mesh_sha: str | None = None
 
     def effects(self):
         """The job's lights and material: its swept light, diffuse by default."""
@@ -81,12 +82,14 @@ class Job:
 
     @property
     def key(self) -> str:
-        """Stable identity of the job's parameters (not of its timing settings)."""
+        """Stable identity of the job: its parameters, the timed frames per job (a rerun with
+        other ``--repeats`` must time again) and, for a mesh file, its contents (a file
+        replaced under the same name is a new job)."""
         extra = [] if self.material is None and self.samples_per_pixel == 1 else \
             [self.effects().to_json()["material"], self.samples_per_pixel]
         ident = json.dumps([self.shape, self.params, self.facets, self.normals,
                             [round(x, 12) for x in self.light], list(self.size), list(self.modes),
-                            self.mesh, self.decimate, *extra])
+                            self.mesh, self.decimate, *extra, self.repeats, self.mesh_sha])
         return hashlib.sha256(ident.encode()).hexdigest()[:20]
 
 
@@ -170,6 +173,9 @@ def hemisphere_lights(k: int) -> tuple:
 def jobs_of(spec: SweepSpec) -> list[Job]:
     """All jobs of a sweep, in a deterministic order."""
     params = tuple(sorted(spec.params.items()))
+    mesh_sha = None
+    if spec.mesh is not None:
+        mesh_sha = hashlib.sha256(Path(spec.mesh).read_bytes()).hexdigest()[:20]
     out = []
     levels = [(None, d) for d in spec.decimate] if spec.mesh is not None else [(f, None) for f in spec.facets]
     for size in spec.sizes:
@@ -179,7 +185,7 @@ def jobs_of(spec: SweepSpec) -> list[Job]:
                     out.append(Job(spec.shape, params, int(facets) if facets is not None else 0, normals,
                                    tuple(light), li, tuple(size), tuple(spec.modes), spec.repeats,
                                    mesh=spec.mesh, decimate=dec, material=spec.material,
-                                   samples_per_pixel=spec.samples_per_pixel))
+                                   samples_per_pixel=spec.samples_per_pixel, mesh_sha=mesh_sha))
     return out
 
 
@@ -276,9 +282,13 @@ def run_job(job: Job, workers: int = 1) -> dict:
     mesh = res.shaded_mesh
     raster, shade = [], {m: [] for m in job.modes}
     stage_ms: dict[str, list] = {}
+    # timed on the grid that was scored: a supersampled job renders n x n the pixels
+    n_ss = int(math.isqrt(job.samples_per_pixel))
+    cam = res.camera if n_ss == 1 else replace(res.camera, size=(res.camera.size[0] * n_ss,
+                                                                 res.camera.size[1] * n_ss))
     for i in range(job.repeats + 1):                 # one warm-up, then the timed frames
         clock = _Clock()
-        out = shade_mesh(mesh, res.camera, job.light, job.modes,
+        out = shade_mesh(mesh, cam, job.light, job.modes,
                          may_cull=True if job.mesh is not None else req.surface().closed, clock=clock,
                          effects=None if fx.simple else fx)
         if i == 0:
@@ -340,6 +350,15 @@ def _store(con: sqlite3.Connection, out: dict) -> None:
 
 def _worker_init() -> None:
     os.environ["MESHSHADE_SWEEP_DONE"] = "0"
+    # a worker dies with its parent (a killed sweep left its workers running): Linux's
+    # PR_SET_PDEATHSIG; elsewhere the pool's own shutdown is all there is
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
 
 
 def _worker_run(job: Job, workers: int) -> dict:
@@ -373,8 +392,6 @@ def sweep(spec: SweepSpec, out_dir, jobs: int | None = None, progress: bool = Tr
     out.mkdir(parents=True, exist_ok=True)
     if spec.mesh is not None and not isinstance(spec.mesh, (str, os.PathLike)):
         # a trimesh.Trimesh or pyvista.PolyData: stored beside the results, so jobs name a file
-        from dataclasses import replace
-
         from .loading import from_object
         from .output import _atomic
 
@@ -391,6 +408,13 @@ def sweep(spec: SweepSpec, out_dir, jobs: int | None = None, progress: bool = Tr
     con = _connect(db)
     all_jobs = jobs_of(spec)
     done = {k for (k,) in con.execute("SELECT key FROM jobs")}
+    foreign = done - {j.key for j in all_jobs}
+    if foreign:
+        # results of another sweep would be mixed into this one's rows and report (resuming, or
+        # extending a sweep with more values, leaves no foreign job)
+        con.close()
+        raise ValueError(f"{out} holds {len(foreign)} jobs of another sweep (other parameters, --repeats, or "
+                         f"mesh contents); give another --out, or delete {db} to start over")
     todo = [j for j in all_jobs if j.key not in done]
     n_workers = max(1, int(jobs or os.cpu_count() or 1))
     bar = None

@@ -253,3 +253,12 @@ def test_a_point_light_at_the_eye_is_a_headlight(tmp_path):
     assert r.exit_code == 0, r.output
     ref = render(load_scene(scene)).reference.image
     assert 0.999 < ref.max() <= 1.0 + 1e-12
+
+
+def test_a_sweep_scene_refuses_a_camera_it_would_drop(tmp_path):
+    from meshshade.scene import load_sweep_scene
+
+    p = tmp_path / "s.toml"
+    p.write_text("[surface]\nshape = 'sphere'\nfacets = [4, 8]\n[camera]\neye = [0, 1, 4]\n")
+    with pytest.raises(SceneError, match="camera: a sweep scene uses the default camera"):
+        load_sweep_scene(p)

@@ -158,6 +158,9 @@ def test_decimation_sweep_of_a_real_mesh(tmp_path):
     assert {m for m, _, _ in fitted} == {"flat", "phong"}
     for _, db, order in fitted:
         assert float(order) == pytest.approx(float(db) / 3.0103, abs=0.006)
+        # the full-resolution level is the reference itself (PSNR ~ 300 dB): not in the fit
+        assert float(db) < 30
+    assert "&ndash;1046" not in table and "facets" not in page[page.index("cheapest"):page.index("Error by region")]
     # the library takes the PolyData itself as well as a path
     from dataclasses import replace
 
@@ -187,3 +190,68 @@ def test_cli_sweep_of_a_mesh_without_normals_records_angle_normals(tmp_path):
     assert r.exit_code == 0, r.output
     rows = read_results(tmp_path / "o" / "results.sqlite")
     assert rows and {row.normals for row in rows} == {"angle"}
+
+
+# ---- found by a review of the sweep and its report against independent computations
+def test_exact_results_reach_every_target_in_the_report(tmp_path):
+    from meshshade.report import write_report
+
+    # the light along the cylinder's axis: every image is black and exact (PSNR = inf); the
+    # report left such points out and answered "no measured combination reaches it"
+    spec = SweepSpec(shape="cylinder", facets=(6, 8), modes=("flat", "phong"), lights=((0.0, 1.0, 0.0),),
+                     sizes=((16, 16),), repeats=1)
+    sweep(spec, tmp_path, jobs=1, progress=False)
+    page = write_report(tmp_path).read_text()
+    assert "no measured combination reaches it" not in page
+    import re
+
+    for target in (30, 40, 50):                   # whichever exact combination ran fastest
+        assert re.search(rf"{target} dB: (flat|phong) at (6|8) facets", page), target
+
+
+def test_a_sweep_directory_holds_one_sweep(tmp_path):
+    base = dict(shape="sphere", facets=(4,), modes=("flat",), sizes=((16, 16),), repeats=1)
+    sweep(SweepSpec(**base), tmp_path, jobs=1, progress=False)
+    sweep(SweepSpec(**base), tmp_path, jobs=1, progress=False)                         # resume: fine
+    rows = sweep(SweepSpec(**{**base, "facets": (4, 6)}), tmp_path, jobs=1, progress=False)   # extend: fine
+    assert sorted(r.facets for r in rows) == [4, 6]
+    for other in ({"lights": ((0.0, 0.0, 1.0),)}, {"repeats": 2}):
+        with pytest.raises(ValueError, match="holds 2 jobs of another sweep"):
+            sweep(SweepSpec(**{**base, "facets": (4, 6), **other}), tmp_path, jobs=1, progress=False)
+
+
+def test_a_replaced_mesh_file_is_a_new_sweep(tmp_path):
+    import trimesh
+
+    path = tmp_path / "m.ply"
+    path.write_bytes(trimesh.exchange.ply.export_ply(trimesh.creation.icosphere(1)))
+    spec = SweepSpec(shape="mesh", facets=(), mesh=str(path), decimate=(1.0,), normals=("angle",),
+                     modes=("flat",), sizes=((16, 16),), repeats=1)
+    sweep(spec, tmp_path / "o", jobs=1, progress=False)
+    path.write_bytes(trimesh.exchange.ply.export_ply(trimesh.creation.icosphere(2)))       # same name
+    with pytest.raises(ValueError, match="jobs of another sweep"):
+        sweep(spec, tmp_path / "o", jobs=1, progress=False)
+    rows = sweep(spec, tmp_path / "o2", jobs=1, progress=False)
+    assert rows[0].triangles == 320
+
+
+def test_supersampled_jobs_are_timed_on_the_grid_they_score(monkeypatch):
+    import sys
+
+    import meshshade.pipeline as pipeline
+    from meshshade.scene import Material
+    from meshshade.sweeps import Job, run_job
+
+    sizes = []
+    real = pipeline.shade_mesh
+
+    def spy(mesh, camera, *args, **kwargs):
+        if sys._getframe(1).f_code.co_name == "run_job":
+            sizes.append(tuple(camera.size))
+        return real(mesh, camera, *args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "shade_mesh", spy)
+    job = Job("sphere", (), 6, "analytic", (0.0, 0.0, 1.0), 0, (16, 12), ("flat",), 2, material=Material(),
+              samples_per_pixel=4)
+    run_job(job)
+    assert sizes == [(32, 24)] * 3                      # warm-up and two timed frames, 2x2 samples
