@@ -199,7 +199,7 @@ def render(click_ctx, shape, scene_file, facets, ico, modes, normals, crease, re
         except ValueError as exc:
             raise click.UsageError(str(exc)) from None
         out_dir = out_dir or f"out/{__import__('pathlib').Path(scene_file).stem}"
-        return _run_render(req, out_dir, as_json, explain)
+        return _run_render(req, out_dir, as_json, explain, source=scene_file)
     shape, mesh_path = _source(shape)
     default_out = f"out/{shape if mesh_path is None else __import__('pathlib').Path(mesh_path).stem}"
     out_dir = out_dir or default_out
@@ -215,7 +215,7 @@ def render(click_ctx, shape, scene_file, facets, ico, modes, normals, crease, re
     return _run_render(req, out_dir, as_json, explain)
 
 
-def _run_render(req, out_dir, as_json, explain):
+def _run_render(req, out_dir, as_json, explain, source=None):
     import json
 
     from meshshade.pipeline import plan
@@ -233,7 +233,10 @@ def _run_render(req, out_dir, as_json, explain):
         result = run(req)
         doc = write_outputs(result, out_dir)
     except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
+        # a problem found while rendering a scene file (facets a shape refuses, an eye the
+        # camera cannot use, a missing mesh file) names the file it came from
+        msg = str(exc)
+        raise click.UsageError(msg if source is None or msg.startswith(str(source)) else f"{source}: {msg}") from None
     except OSError as exc:           # the output directory cannot be created or written
         target = exc.filename or out_dir
         raise click.UsageError(f"cannot write output to {target}: {exc.strerror or exc}; "

@@ -607,6 +607,13 @@ def render(request: RenderRequest) -> RenderResult:
                         coverage=coverage)
 
 
+def _sample_grid(request) -> tuple[int, int]:
+    """The pixel grid a request renders: its size, times n x n under supersampling (what the
+    memory estimate must count)."""
+    n = int(math.isqrt(request.effects.samples_per_pixel))
+    return request.size[0] * n, request.size[1] * n
+
+
 def _box(img: np.ndarray, n: int) -> np.ndarray:
     """Box filter of n x n blocks: (H n, W n) -> (H, W)."""
     h, w = img.shape[0] // n, img.shape[1] // n
@@ -648,7 +655,7 @@ def _procedural_source(request, clock, diagnostics) -> _Source:
     n_v, n_f = (max(0, n) for n in mesh_size(request.shape, request.facets, request.sphere_kind,
                                              getattr(surface, "periods", 1.0)))
     kind = f"{request.sphere_kind} " if request.shape == "sphere" else ""
-    check_memory(f"a {kind}{request.shape} at {request.facets} facets", n_v, n_f, request.size,
+    check_memory(f"a {kind}{request.shape} at {request.facets} facets", n_v, n_f, _sample_grid(request),
                  len(request.modes), request.scores, request.max_memory)
     with clock("tessellate"):
         if request.shape == "sphere":
@@ -709,7 +716,7 @@ def _mesh_source(request, clock, diagnostics) -> _Source:
 
     with clock("load"):
         loaded = from_object(request.mesh)
-    check_memory(f"the mesh {loaded.name}", len(loaded.vertices), len(loaded.faces), request.size,
+    check_memory(f"the mesh {loaded.name}", len(loaded.vertices), len(loaded.faces), _sample_grid(request),
                  len(request.modes), request.scores, request.max_memory)
     with clock("normals"):
         v, f, n, kind = _mesh_normals(loaded, request.normals, request.crease, diagnostics)

@@ -26,7 +26,7 @@ A scene file is TOML, read with the standard library's ``tomllib``::
     [render]
     size = [512, 512]
     modes = ["flat", "gouraud", "phong", "slerp"]
-    samples_per_pixel = 1          # 4 or 16: an n x n ordered grid, box-filtered; the reference too
+    samples_per_pixel = 1          # any square (4, 9, 16, ...): an n x n ordered grid, box-filtered; the reference too
 
 *Phong shading* (a mode: how normals are interpolated) and *Phong illumination*
 (``specular.model = "phong"``, an effect) are different things; the names keep them apart.
@@ -42,7 +42,6 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 __all__ = ["Light", "Specular", "Material", "Effects", "SceneError", "load_scene", "load_sweep_scene",
            "DIRECTIONAL_DIFFUSE"]
@@ -126,6 +125,10 @@ _KEYS = {
     "render": {"size", "modes", "samples_per_pixel"},
 }
 _TOP = {"surface", "mesh", "camera", "light", "material", "render"}
+#: Each shape's own parameters (assets_gen; README "Shapes").
+_SHAPE_PARAMS = {"sphere": {"radius"}, "cylinder": {"radius", "height", "capped"},
+                 "sine": {"amplitude", "wavelength", "periods", "width"}, "sine2": {"amplitude", "wavelength", "periods"}}
+_ALL_PARAMS = {"radius", "height", "capped", "amplitude", "wavelength", "periods", "width"}
 
 
 class _Ctx:
@@ -136,6 +139,10 @@ class _Ctx:
         raise SceneError(f"{self.path}: {key}: {problem}")
 
     def check_keys(self, table: dict, allowed: set, where: str):
+        if not isinstance(table, dict):
+            # a section given as a plain value (camera = 5, surface = "sphere"): iterating it
+            # would read a string's characters as keys, or fail on an int
+            self.fail(where, f"expected a table ([{where.split('[')[0]}] with keys), got {table!r}")
         for k in table:
             if k not in allowed:
                 near = difflib.get_close_matches(k, sorted(allowed), n=1)
@@ -192,6 +199,8 @@ def _read(p: Path) -> dict:
         raise SceneError(f"{p}: no such scene file") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start}); a scene is a TOML file") from None
 
 
 def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | None = None):
@@ -208,6 +217,9 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
         ctx.check_keys(m, _KEYS["mesh"], "mesh")
         if "path" not in m:
             ctx.fail("mesh.path", "missing; expected the mesh file to render")
+        for key in ("path", "reference"):
+            if key in m and not isinstance(m[key], str):
+                ctx.fail(f"mesh.{key}", f"expected a file path (a string), got {m[key]!r}")
         kw["mesh"] = str((base / m["path"]).resolve()) if not Path(m["path"]).is_absolute() else m["path"]
         if "reference" in m:
             kw["reference"] = str((base / m["reference"]).resolve())
@@ -217,6 +229,9 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
         s = data.get("surface", {})
         ctx.check_keys(s, _KEYS["surface"], "surface")
         kw["shape"] = ctx.choice(s, "shape", "surface", ("sphere", "cylinder", "sine", "sine2"), "sphere")
+        own = _SHAPE_PARAMS[kw["shape"]]
+        for k in sorted(set(s) & set(_ALL_PARAMS) - own):
+            ctx.fail(f"surface.{k}", f"not a parameter of {kw['shape']} (its parameters: {', '.join(sorted(own))})")
         params = {}
         for k in ("radius", "height", "amplitude", "wavelength", "periods", "width"):
             v = ctx.number(s, k, "surface", minimum=0, exclusive=True)
@@ -247,18 +262,27 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
     raw_lights = data.get("light", [])
     if isinstance(raw_lights, dict):
         raw_lights = [raw_lights]
+    if not isinstance(raw_lights, list):
+        ctx.fail("light", f"expected [[light]] tables, got {raw_lights!r}")
     for i, lt in enumerate(raw_lights):
         where = f"light[{i}]"
         ctx.check_keys(lt, _KEYS["light"], where)
         typ = ctx.choice(lt, "type", where, ("directional", "point"), "directional")
         intensity = ctx.number(lt, "intensity", where, 1.0, minimum=0)
+        # a key of the other type is refused, not ignored: a forgotten type = "point" would
+        # otherwise render another scene without a word
+        for key, only in (("position", "point"), ("falloff", "point"), ("to_light", "directional")):
+            if key in lt and typ != only:
+                ctx.fail(f"{where}.{key}", f'only for type = "{only}" (this light is {typ})')
         if typ == "directional":
             d = ctx.vec3(lt, "to_light", where)
             if d is None:
                 ctx.fail(f"{where}.to_light", "missing; a directional light needs the direction toward it")
-            n = float(np.linalg.norm(d))
-            if not n > 0:
+            big = max(abs(x) for x in d)
+            if not big > 0:
                 ctx.fail(f"{where}.to_light", "must not be zero length")
+            d = tuple(x / big for x in d)                   # scaled first: [1e200, ...] must not overflow
+            n = math.sqrt(sum(x * x for x in d))
             lights.append(Light("directional", tuple(x / n for x in d), None, intensity, "none"))
         else:
             pos = ctx.vec3(lt, "position", where)

@@ -151,6 +151,19 @@ def _write(tmp_path, text):
     ("[material]\nkd = 'bright'\n", "material.kd: expected a finite number, got 'bright'"),
     ("[render]\nsamples_per_pixel = 3\n", "render.samples_per_pixel: expected a square number"),
     ("[[light]]\ntype = 'spot'\n", "light[0].type: expected one of directional, point, got 'spot'"),
+    # found by a review: these were internal errors, or misleading
+    ("camera = 5\n", "camera: expected a table ([camera] with keys), got 5"),
+    ("surface = 'sphere'\n", "surface: expected a table ([surface] with keys), got 'sphere'"),
+    ("light = 5\n", "light: expected [[light]] tables, got 5"),
+    ("light = [5]\n", "light[0]: expected a table ([light] with keys), got 5"),
+    ("[surface]\nshape = 'sine'\nradius = 2\n",
+     "surface.radius: not a parameter of sine (its parameters: amplitude, periods, wavelength, width)"),
+    ("[surface]\nshape = 'sphere'\namplitude = 2\n", "surface.amplitude: not a parameter of sphere"),
+    ("[mesh]\npath = 5\n", "mesh.path: expected a file path (a string), got 5"),
+    ("[[light]]\ntype = 'directional'\nto_light = [1, 1, 1]\nposition = [0, 0, 4]\n",
+     'light[0].position: only for type = "point" (this light is directional)'),
+    ("[[light]]\ntype = 'point'\nposition = [0, 0, 4]\nto_light = [1, 1, 1]\n",
+     'light[0].to_light: only for type = "directional" (this light is point)'),
 ])
 def test_scene_validation_messages(tmp_path, text, message):
     p = _write(tmp_path, text)
@@ -262,3 +275,30 @@ def test_a_sweep_scene_refuses_a_camera_it_would_drop(tmp_path):
     p.write_text("[surface]\nshape = 'sphere'\nfacets = [4, 8]\n[camera]\neye = [0, 1, 4]\n")
     with pytest.raises(SceneError, match="camera: a sweep scene uses the default camera"):
         load_sweep_scene(p)
+
+
+def test_scene_values_checked_later_name_the_file(tmp_path):
+    # odd facets on a UV sphere are refused at tessellation, after the scene is read: the
+    # message still names the scene file; and a huge to_light is a direction, not an overflow
+    p = _write(tmp_path, "[surface]\nshape = 'sphere'\nfacets = 7\n")
+    r = CliRunner().invoke(main, ["render", "--scene", str(p), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and str(p) in r.stderr and "even" in r.stderr
+    q = _write(tmp_path, "[[light]]\ntype = 'directional'\nto_light = [1e200, 1e200, 1e200]\n")
+    light = load_scene(q).effects.lights[0].to_light
+    np.testing.assert_allclose(light, np.full(3, 1 / math.sqrt(3)), rtol=1e-15)
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes(b"# caf\xe9\n[surface]\n")
+    with pytest.raises(SceneError, match="not UTF-8 text"):
+        load_scene(bad)
+
+
+def test_the_memory_check_counts_the_supersampled_grid():
+    from meshshade.pipeline import RenderRequest, render
+    from meshshade.scene import Effects, Light
+
+    one = Effects(lights=(Light(to_light=(0.0, 0.0, 1.0)),))
+    many = Effects(lights=(Light(to_light=(0.0, 0.0, 1.0)),), samples_per_pixel=256)
+    kw = dict(shape="sphere", facets=8, size=(128, 128), modes=("flat",), max_memory=12e6)
+    render(RenderRequest(effects=one, **kw))                                   # fits at 128^2
+    with pytest.raises(ValueError, match="at 2048x2048 needs about"):
+        render(RenderRequest(effects=many, **kw))                              # 2048^2 samples do not
