@@ -248,6 +248,17 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
             kw["facets"] = s["facets"]
         kw["normals"] = ctx.choice(s, "normals", "surface", ("analytic", "uniform", "area", "angle", "max"))
         kw["sphere_kind"] = ctx.choice(s, "kind", "surface", ("uv", "ico"), "uv")
+        if "facets" in kw:                  # the shape's own rules, with the key path
+            from assets_gen.surfaces import validate_facets
+
+            try:
+                validate_facets(kw["shape"], kw["facets"], kw["sphere_kind"])
+            except ValueError as exc:
+                ctx.fail("surface.facets", str(exc))
+            per = params.get("periods")
+            if per is not None and kw["shape"] in ("sine", "sine2") and abs(kw["facets"] * per - round(
+                    kw["facets"] * per)) > 1e-9:
+                ctx.fail("surface.periods", f"facets * periods must be an integer, got {kw['facets']} * {per:g}")
     c = data.get("camera", {})
     ctx.check_keys(c, _KEYS["camera"], "camera")
     kw["projection"] = ctx.choice(c, "projection", "camera", ("orthographic", "perspective"), "orthographic")
@@ -258,6 +269,18 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
     if fov is not None and fov >= 180:
         ctx.fail("camera.fov_deg", f"must be below 180 degrees, got {fov}")
     kw["fov_deg"] = fov
+    if kw["up"] is not None and not any(kw["up"]):
+        ctx.fail("camera.up", "must not be zero length")
+    if kw["eye"] is not None and kw["target"] is not None:
+        view = [t - e for e, t in zip(kw["eye"], kw["target"])]
+        if not any(view):
+            ctx.fail("camera.eye", f"must differ from camera.target, both are {list(kw['eye'])}")
+        up = kw["up"] or (0.0, 1.0, 0.0)
+        cross = (view[1] * up[2] - view[2] * up[1], view[2] * up[0] - view[0] * up[2],
+                 view[0] * up[1] - view[1] * up[0])
+        norm = lambda v: math.sqrt(sum(x * x for x in v))  # noqa: E731
+        if not norm(cross) > 1e-9 * norm(view) * norm(up):
+            ctx.fail("camera.up", f"must not be parallel to the view direction (target - eye = {view})")
     lights = []
     raw_lights = data.get("light", [])
     if isinstance(raw_lights, dict):

@@ -164,6 +164,12 @@ def _write(tmp_path, text):
      'light[0].position: only for type = "point" (this light is directional)'),
     ("[[light]]\ntype = 'point'\nposition = [0, 0, 4]\nto_light = [1, 1, 1]\n",
      'light[0].to_light: only for type = "directional" (this light is point)'),
+    ("[surface]\nshape = 'sphere'\nfacets = 7\n", "surface.facets: UV sphere"),
+    ("[surface]\nshape = 'sine'\nfacets = 8\nperiods = 0.3\n",
+     "surface.periods: facets * periods must be an integer, got 8 * 0.3"),
+    ("[camera]\neye = [1, 2, 3]\ntarget = [1, 2, 3]\n", "camera.eye: must differ from camera.target"),
+    ("[camera]\nup = [0, 0, 0]\n", "camera.up: must not be zero length"),
+    ("[camera]\neye = [0, 5, 0]\ntarget = [0, 0, 0]\n", "camera.up: must not be parallel to the view direction"),
 ])
 def test_scene_validation_messages(tmp_path, text, message):
     p = _write(tmp_path, text)
@@ -280,9 +286,9 @@ def test_a_sweep_scene_refuses_a_camera_it_would_drop(tmp_path):
 def test_scene_values_checked_later_name_the_file(tmp_path):
     # odd facets on a UV sphere are refused at tessellation, after the scene is read: the
     # message still names the scene file; and a huge to_light is a direction, not an overflow
-    p = _write(tmp_path, "[surface]\nshape = 'sphere'\nfacets = 7\n")
+    p = _write(tmp_path, "[mesh]\npath = 'missing.ply'\n")
     r = CliRunner().invoke(main, ["render", "--scene", str(p), "--out", str(tmp_path / "o")])
-    assert r.exit_code == 2 and str(p) in r.stderr and "even" in r.stderr
+    assert r.exit_code == 2 and r.stderr.startswith(f"meshshade: error: {p}: ") and "missing.ply" in r.stderr
     q = _write(tmp_path, "[[light]]\ntype = 'directional'\nto_light = [1e200, 1e200, 1e200]\n")
     light = load_scene(q).effects.lights[0].to_light
     np.testing.assert_allclose(light, np.full(3, 1 / math.sqrt(3)), rtol=1e-15)
