@@ -225,6 +225,8 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
             kw["reference"] = str((base / m["reference"]).resolve())
         kw["normals"] = ctx.choice(m, "normals", "mesh", ("file", "uniform", "area", "angle", "max"))
         kw["crease"] = ctx.number(m, "crease", "mesh", minimum=0)
+        if kw["crease"] is not None and kw["crease"] > 180:
+            ctx.fail("mesh.crease", f"must be an angle in [0, 180] degrees, got {kw['crease']:g}")
     else:
         s = data.get("surface", {})
         ctx.check_keys(s, _KEYS["surface"], "surface")

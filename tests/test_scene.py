@@ -169,6 +169,7 @@ def _write(tmp_path, text):
      "surface.periods: facets * periods must be an integer, got 8 * 0.3"),
     ("[camera]\neye = [1, 2, 3]\ntarget = [1, 2, 3]\n", "camera.eye: must differ from camera.target"),
     ("[camera]\nup = [0, 0, 0]\n", "camera.up: must not be zero length"),
+    ("[mesh]\npath = 'm.ply'\ncrease = 200\n", "mesh.crease: must be an angle in [0, 180] degrees, got 200"),
     ("[camera]\neye = [0, 5, 0]\ntarget = [0, 0, 0]\n", "camera.up: must not be parallel to the view direction"),
 ])
 def test_scene_validation_messages(tmp_path, text, message):
