@@ -350,8 +350,14 @@ def _store(con: sqlite3.Connection, out: dict) -> None:
 
 def _worker_init() -> None:
     os.environ["MESHSHADE_SWEEP_DONE"] = "0"
-    # a worker dies with its parent (a killed sweep left its workers running): Linux's
-    # PR_SET_PDEATHSIG; elsewhere the pool's own shutdown is all there is
+
+
+def _pool_worker_init() -> None:
+    """``_worker_init`` for a pool worker process, which also dies with its parent (a killed
+    sweep left its workers running): Linux's PR_SET_PDEATHSIG; elsewhere the pool's own
+    shutdown is all there is. Not for ``--jobs 1``, which runs in the sweep's own process:
+    there it would tie the sweep to *its* parent (a shell it outlives under nohup)."""
+    _worker_init()
     try:
         import ctypes
         import signal
@@ -432,7 +438,7 @@ def sweep(spec: SweepSpec, out_dir, jobs: int | None = None, progress: bool = Tr
                     bar.update(1)
         elif todo:
             ctx = mp.get_context("fork")
-            with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_worker_init) as pool:
+            with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_pool_worker_init) as pool:
                 futures = [pool.submit(_worker_run, job, n_workers) for job in todo]
                 for fut in as_completed(futures):
                     _store(con, fut.result())

@@ -255,3 +255,16 @@ def test_supersampled_jobs_are_timed_on_the_grid_they_score(monkeypatch):
               samples_per_pixel=4)
     run_job(job)
     assert sizes == [(32, 24)] * 3                      # warm-up and two timed frames, 2x2 samples
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_GET_PDEATHSIG is Linux's")
+def test_a_one_job_sweep_does_not_tie_its_own_process_to_its_parent(tmp_path):
+    # the die-with-the-parent signal is for pool workers; set in the sweep's own process
+    # (--jobs 1), a sweep under nohup would die with the shell it was meant to outlive
+    import ctypes
+
+    sweep(SweepSpec(shape="sphere", facets=(4,), modes=("flat",), sizes=((16, 16),), repeats=1), tmp_path,
+          jobs=1, progress=False)
+    sig = ctypes.c_int(-1)
+    assert ctypes.CDLL("libc.so.6").prctl(2, ctypes.byref(sig)) == 0        # PR_GET_PDEATHSIG
+    assert sig.value == 0
