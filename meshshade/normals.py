@@ -66,8 +66,7 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
     # 1. a grid finer than the tolerance merges the (many) exact and near-exact duplicates
     #    with one lexsort; two neighbours can still fall either side of a cell boundary
     ids = _grid_ids(v, lo, tol / 8)
-    first = np.zeros(int(ids.max()) + 1, dtype=np.intp)
-    first[ids] = np.arange(len(ids))
+    first = weld_representatives(ids)
     # 2. so pairs of cells with points within the tolerance are found by a k-d tree over one
     #    point per cell and joined by connected components (scipy; both in C)
     from scipy.spatial import cKDTree
@@ -82,6 +81,13 @@ def weld(vertices: np.ndarray, rel_tol: float = WELD_TOL) -> np.ndarray:
         _, label = connected_components(graph, directed=False)
         ids = label[ids].astype(np.intp)
     return ids
+
+
+def weld_representatives(ids: np.ndarray) -> np.ndarray:
+    """(n_ids,) intp: one vertex index for each welded id of ``weld`` (the last with that id)."""
+    first = np.zeros(int(ids.max()) + 1 if len(ids) else 0, dtype=np.intp)
+    first[ids] = np.arange(len(ids))
+    return first
 
 
 def _grid_ids(v: np.ndarray, lo: np.ndarray, pitch: float) -> np.ndarray:
@@ -215,15 +221,16 @@ def estimate_vertex_normals(vertices: np.ndarray, faces: np.ndarray, weighting: 
         # the faces as welding sees them: each vertex at its welded point, so an edge shorter
         # than the weld tolerance is zero-length (its face degenerate, contributing nothing)
         # instead of an edge of 1e-155 whose Max weight 1 / |e|^2 overflows
-        first = np.zeros(n_ids, dtype=np.intp)
-        first[ids] = np.arange(len(ids))
-        v = v[first][ids]
+        v = v[weld_representatives(ids)][ids]
     tri = v[f]                                              # (F, 3, 3)
     fn = face_normals(v, f)                                 # (F, 3)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     w = corner_weights(v, f, weighting)                     # (F, 3, 3)
     if weighting == "max":
-        w = _guard_max(w, corner_weights(v, f, "area"), f, ids, n_ids, fn)
+        # the area weights are each face's cross product at all three corners (none for a
+        # degenerate face): corner_weights(v, f, "area") without computing them again
+        area_w = np.where(np.any(fn != 0, axis=1)[:, None], cross, 0.0)
+        w = _guard_max(w, area_w, f, ids, n_ids, fn)
     acc = np.zeros((n_ids, 3))
     mag = np.zeros(n_ids)                                   # sum of |weight|, for a relative zero test
     for k in range(3):                                      # the three corners of every face at once
@@ -253,10 +260,11 @@ def _guard_max(w_max, w_area, f, ids, n_ids, fn):
     """Max's weights with NUMERICS.md's guards: a face inverted against its corner's
     area-weighted normal contributes nothing (Max's 1 / |e|^2 would let a small flipped face
     turn the vertex over), and a vertex whose Max sum still opposes its area-weighted sum (or
-    is not finite) takes the area weights. (F, 3, 3) in and out."""
+    is not finite) takes the area weights. w_max (F, 3, 3) in and out; w_area (F, 3), each
+    face's area weight, the same at its three corners."""
     area_sum = np.zeros((n_ids, 3))
     for k in range(3):
-        np.add.at(area_sum, ids[f[:, k]], w_area[:, k])
+        np.add.at(area_sum, ids[f[:, k]], w_area)
     out = w_max.copy()
     for k in range(3):
         inverted = np.einsum("ij,ij->i", fn, area_sum[ids[f[:, k]]]) < 0
@@ -268,7 +276,7 @@ def _guard_max(w_max, w_area, f, ids, n_ids, fn):
     if bad.any():
         for k in range(3):
             sel = bad[ids[f[:, k]]]
-            out[sel, k] = w_area[sel, k]
+            out[sel, k] = w_area[sel]
     return out
 
 

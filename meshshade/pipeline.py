@@ -747,7 +747,7 @@ def _reference_mesh(request, loaded):
     from .kernels import normalize
     from .loading import from_object
     from .mesh import Mesh
-    from .normals import estimate_vertex_normals, weld
+    from .normals import estimate_vertex_normals, weld, weld_representatives
 
     if request.reference is not None:
         ref = from_object(request.reference)
@@ -760,10 +760,8 @@ def _reference_mesh(request, loaded):
     # a vertex no face uses)
     ids = weld(loaded.vertices)
     used, faces = np.unique(ids[loaded.faces], return_inverse=True)
-    first = np.zeros(int(ids.max()) + 1, dtype=np.intp)
-    first[ids] = np.arange(len(ids))
-    v, f = trimesh.remesh.subdivide_loop(loaded.vertices[first[used]], faces.reshape(loaded.faces.shape),
-                                         iterations=LOOP_ITERATIONS)
+    v, f = trimesh.remesh.subdivide_loop(loaded.vertices[weld_representatives(ids)[used]],
+                                         faces.reshape(loaded.faces.shape), iterations=LOOP_ITERATIONS)
     n, _ = estimate_vertex_normals(v, f, "angle")
     return (Mesh(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.intp), n),
             {"kind": "loop-subdivision", "iterations": LOOP_ITERATIONS, "triangles": int(len(f)),
