@@ -552,12 +552,11 @@ def render(request: RenderRequest) -> RenderResult:
         src = _mesh_source(request, clock, diagnostics)
     fx = request.effects
     n_ss = int(math.isqrt(fx.samples_per_pixel))
-    w_px, h_px = request.size
     camera = frame_camera(src.center, src.radius, request.size, request.projection, eye=request.eye,
                           target=request.target, up=request.up, height=request.height, fov_deg=request.fov_deg)
     # supersampling: the same view at n x n the resolution, box-filtered back; the
     # reference uses exactly the same sample positions
-    render_camera = camera if n_ss == 1 else replace(camera, size=(w_px * n_ss, h_px * n_ss))
+    render_camera = camera if n_ss == 1 else replace(camera, size=sample_grid(camera.size, fx.samples_per_pixel))
     shaded_mesh = Mesh(src.vertices, src.faces, normalize(src.normals)[0])
     shaded = shade_mesh(shaded_mesh, render_camera, request.light, request.modes, may_cull=src.may_cull,
                         want_normals=request.scores or request.buffers, clock=clock,
@@ -607,11 +606,11 @@ def render(request: RenderRequest) -> RenderResult:
                         coverage=coverage)
 
 
-def _sample_grid(request) -> tuple[int, int]:
-    """The pixel grid a request renders: its size, times n x n under supersampling (what the
-    memory estimate must count)."""
-    n = int(math.isqrt(request.effects.samples_per_pixel))
-    return request.size[0] * n, request.size[1] * n
+def sample_grid(size, samples_per_pixel: int) -> tuple[int, int]:
+    """The pixel grid (W n, H n) rendered for an image of ``size`` (W, H) at ``samples_per_pixel``
+    = n^2 samples: what supersampling renders, times, and the memory estimate counts."""
+    n = int(math.isqrt(samples_per_pixel))
+    return size[0] * n, size[1] * n
 
 
 def _box(img: np.ndarray, n: int) -> np.ndarray:
@@ -655,7 +654,8 @@ def _procedural_source(request, clock, diagnostics) -> _Source:
     n_v, n_f = (max(0, n) for n in mesh_size(request.shape, request.facets, request.sphere_kind,
                                              getattr(surface, "periods", 1.0)))
     kind = f"{request.sphere_kind} " if request.shape == "sphere" else ""
-    check_memory(f"a {kind}{request.shape} at {request.facets} facets", n_v, n_f, _sample_grid(request),
+    check_memory(f"a {kind}{request.shape} at {request.facets} facets", n_v, n_f,
+                 sample_grid(request.size, request.effects.samples_per_pixel),
                  len(request.modes), request.scores, request.max_memory)
     with clock("tessellate"):
         if request.shape == "sphere":
@@ -716,7 +716,8 @@ def _mesh_source(request, clock, diagnostics) -> _Source:
 
     with clock("load"):
         loaded = from_object(request.mesh)
-    check_memory(f"the mesh {loaded.name}", len(loaded.vertices), len(loaded.faces), _sample_grid(request),
+    check_memory(f"the mesh {loaded.name}", len(loaded.vertices), len(loaded.faces),
+                 sample_grid(request.size, request.effects.samples_per_pixel),
                  len(request.modes), request.scores, request.max_memory)
     with clock("normals"):
         v, f, n, kind = _mesh_normals(loaded, request.normals, request.crease, diagnostics)

@@ -265,7 +265,7 @@ def _region_rms(res) -> dict:
 
 def run_job(job: Job, workers: int = 1) -> dict:
     """Render one job with scores, then time it warm; returns the rows to store."""
-    from .pipeline import RenderRequest, _Clock, render, shade_mesh
+    from .pipeline import RenderRequest, _Clock, render, sample_grid, shade_mesh
 
     if job.mesh is not None:
         # a level of detail, scored against the full-resolution mesh
@@ -283,9 +283,8 @@ def run_job(job: Job, workers: int = 1) -> dict:
     raster, shade = [], {m: [] for m in job.modes}
     stage_ms: dict[str, list] = {}
     # timed on the grid that was scored: a supersampled job renders n x n the pixels
-    n_ss = int(math.isqrt(job.samples_per_pixel))
-    cam = res.camera if n_ss == 1 else replace(res.camera, size=(res.camera.size[0] * n_ss,
-                                                                 res.camera.size[1] * n_ss))
+    cam = res.camera if job.samples_per_pixel == 1 else \
+        replace(res.camera, size=sample_grid(res.camera.size, job.samples_per_pixel))
     for i in range(job.repeats + 1):                 # one warm-up, then the timed frames
         clock = _Clock()
         out = shade_mesh(mesh, cam, job.light, job.modes,
