@@ -65,6 +65,12 @@ def _log(msg: str) -> None:
     click.echo(msg, err=True)
 
 
+def _unwritable(exc: OSError, out_dir) -> click.UsageError:
+    """The one-line error for an output directory that cannot be created or written."""
+    return click.UsageError(f"cannot write output to {exc.filename or out_dir}: {exc.strerror or exc}; "
+                            "expected a writable directory (--out)")
+
+
 #: click >= 8.2 raises this for a group called with no command (older ones print the help)
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
 
@@ -238,9 +244,7 @@ def _run_render(req, out_dir, as_json, explain, source=None):
         msg = str(exc)
         raise click.UsageError(msg if source is None or msg.startswith(str(source)) else f"{source}: {msg}") from None
     except OSError as exc:           # the output directory cannot be created or written
-        target = exc.filename or out_dir
-        raise click.UsageError(f"cannot write output to {target}: {exc.strerror or exc}; "
-                               "expected a writable directory (--out)") from None
+        raise _unwritable(exc, out_dir) from None
     _log(_summary(doc, out_dir))
     if as_json:
         click.echo(json.dumps(doc, indent=2, allow_nan=False))
@@ -317,11 +321,10 @@ def sweep(click_ctx, shape, scene_file, facets, decimate, modes, normals, sizes,
         if scene_file is not None:
             # the scene file defines the sweep; a flag that would change it is refused rather
             # than silently dropped (--repeats, --jobs, --targets and --out apply on top)
-            given = [f"--{p.replace('_', '-')}" for p in ("facets", "decimate", "modes", "normals", "sizes",
-                                                          "lights", "n_lights")
-                     if click_ctx.get_parameter_source(p) == ParameterSource.COMMANDLINE]
-            given = ["--size" if g == "--sizes" else "--light" if g == "--lights" else
-                     "--lights" if g == "--n-lights" else g for g in given]
+            flags = {"facets": "--facets", "decimate": "--decimate", "modes": "--modes", "normals": "--normals",
+                     "sizes": "--size", "lights": "--light", "n_lights": "--lights"}      # parameter -> flag
+            given = [flag for param, flag in flags.items()
+                     if click_ctx.get_parameter_source(param) == ParameterSource.COMMANDLINE]
             if shape is not None:
                 given.insert(0, "SHAPE|PATH")
             if given:
@@ -369,7 +372,7 @@ def sweep(click_ctx, shape, scene_file, facets, decimate, modes, normals, sizes,
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     except OSError as exc:
-        raise click.UsageError(f"cannot write output to {exc.filename or out_dir}: {exc.strerror or exc}") from None
+        raise _unwritable(exc, out_dir) from None
     workers = max((r.workers for r in rows), default=1)
     _log(f"report: {page}")
     _log(f"{len(rows)} result rows in {out_dir}/results.sqlite and results.csv"
@@ -452,8 +455,7 @@ def profile(shape, facets, out_dir):
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
     except OSError as exc:
-        raise click.UsageError(f"cannot write output to {exc.filename or out_dir}: {exc.strerror or exc}; "
-                               "expected a writable directory (--out)") from None
+        raise _unwritable(exc, out_dir) from None
     _log(f"wrote {len(out['files'])} files to {out_dir}/ (open profile.html)")
 
 
