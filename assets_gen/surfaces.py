@@ -519,10 +519,7 @@ class SineSheet(_HeightField):
         exact along y, so one strip of triangles spans the width.
         """
         n = _require_facets(facets, 1, "sine sheet")
-        nx = n * self.periods
-        if abs(nx - round(nx)) > 1e-9:
-            raise ValueError(f"facets*periods must be an integer, got {facets}*{self.periods}")
-        return self._grid_mesh(int(round(nx)), 1, n)
+        return self._grid_mesh(whole_periods(n, self.periods), 1, n)
 
 
 @dataclass(frozen=True)
@@ -558,13 +555,24 @@ class DoubleSineSheet(_HeightField):
     def tessellate(self, facets: int = 8):
         """Tessellate with ``facets`` segments per period along both x and y."""
         n = _require_facets(facets, 1, "double sine sheet")
-        nx = n * self.periods
-        if abs(nx - round(nx)) > 1e-9:
-            raise ValueError(f"facets*periods must be an integer, got {facets}*{self.periods}")
-        return self._grid_mesh(int(round(nx)), int(round(nx)), n)
+        nx = whole_periods(n, self.periods)
+        return self._grid_mesh(nx, nx, n)
 
 
 SHAPES = {"sphere": Sphere, "cylinder": Cylinder, "sine": SineSheet, "sine2": DoubleSineSheet}
+
+
+def whole_periods(facets: int, periods: float) -> int:
+    """The facet count across ``periods`` periods at ``facets`` per period, which must be whole.
+
+    Raises
+    ------
+    ValueError otherwise.
+    """
+    nx = facets * periods
+    if abs(nx - round(nx)) > 1e-9:
+        raise ValueError(f"facets * periods must be an integer, got {facets} * {periods:g}")
+    return int(round(nx))
 
 
 def validate_facets(shape: str, facets, kind: str = "uv") -> int:

@@ -23,6 +23,22 @@ def _vec3(name: str, value) -> tuple[float, float, float]:
     return tuple(float(x) for x in arr)
 
 
+def look_at_problem(eye, target, up) -> str | None:
+    """What makes a look-at basis impossible, or None: "same" (eye = target), "zero-up" (up is
+    the zero vector) or "parallel" (up along the view direction, to 1e-9 of |up|). One check
+    for ``Camera`` and for scene files, which word it with their key paths."""
+    fwd = np.subtract(target, eye)
+    dist = np.linalg.norm(fwd)
+    if not dist > 0:
+        return "same"
+    up = np.asarray(up, dtype=np.float64)
+    if not np.any(up):
+        return "zero-up"
+    if not np.linalg.norm(np.cross(fwd / dist, up)) > 1e-9 * np.linalg.norm(up):
+        return "parallel"
+    return None
+
+
 @dataclass(frozen=True)
 class Projected:
     """Vertices projected to the raster.
@@ -86,14 +102,14 @@ class Camera:
         if int(w) != w or int(h) != h or w < 1 or h < 1:
             raise ValueError(f"size must be two positive integers [W, H], got {self.size!r}")
         object.__setattr__(self, "size", (int(w), int(h)))
-        fwd = np.subtract(self.target, self.eye)
-        dist = np.linalg.norm(fwd)
-        if not dist > 0:
+        problem = look_at_problem(self.eye, self.target, self.up)
+        if problem == "same":
             raise ValueError(f"eye and target must differ, both are {list(self.eye)}")
-        up = np.asarray(self.up)
-        cross = np.linalg.norm(np.cross(fwd / dist, up))
-        if not cross > 1e-9 * max(np.linalg.norm(up), 1e-300):
-            view = ", ".join(f"{c:g}" for c in fwd / dist)
+        if problem == "zero-up":
+            raise ValueError(f"up must not be zero length, got {list(self.up)} (--up)")
+        if problem == "parallel":
+            fwd = np.subtract(self.target, self.eye)
+            view = ", ".join(f"{c:g}" for c in fwd / np.linalg.norm(fwd))
             raise ValueError(f"up {list(self.up)} must not be parallel to the view direction [{view}] "
                              f"(from eye {list(self.eye)} to target {list(self.target)}); choose another up (--up)")
         if self.projection == "orthographic" and not (math.isfinite(self.height) and self.height > 0):

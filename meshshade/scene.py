@@ -40,6 +40,7 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 
@@ -125,10 +126,6 @@ _KEYS = {
     "render": {"size", "modes", "samples_per_pixel"},
 }
 _TOP = {"surface", "mesh", "camera", "light", "material", "render"}
-#: Each shape's own parameters (assets_gen; README "Shapes").
-_SHAPE_PARAMS = {"sphere": {"radius"}, "cylinder": {"radius", "height", "capped"},
-                 "sine": {"amplitude", "wavelength", "periods", "width"}, "sine2": {"amplitude", "wavelength", "periods"}}
-_ALL_PARAMS = {"radius", "height", "capped", "amplitude", "wavelength", "periods", "width"}
 
 
 class _Ctx:
@@ -231,8 +228,12 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
         s = data.get("surface", {})
         ctx.check_keys(s, _KEYS["surface"], "surface")
         kw["shape"] = ctx.choice(s, "shape", "surface", ("sphere", "cylinder", "sine", "sine2"), "sphere")
-        own = _SHAPE_PARAMS[kw["shape"]]
-        for k in sorted(set(s) & set(_ALL_PARAMS) - own):
+        from assets_gen.surfaces import SHAPES
+
+        # each shape's own parameters are its surface dataclass's fields (assets_gen)
+        own = {f.name for f in dataclass_fields(SHAPES[kw["shape"]])}
+        every = set().union(*({f.name for f in dataclass_fields(c)} for c in SHAPES.values()))
+        for k in sorted(set(s) & every - own):
             ctx.fail(f"surface.{k}", f"not a parameter of {kw['shape']} (its parameters: {', '.join(sorted(own))})")
         params = {}
         for k in ("radius", "height", "amplitude", "wavelength", "periods", "width"):
@@ -251,16 +252,17 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
         kw["normals"] = ctx.choice(s, "normals", "surface", ("analytic", "uniform", "area", "angle", "max"))
         kw["sphere_kind"] = ctx.choice(s, "kind", "surface", ("uv", "ico"), "uv")
         if "facets" in kw:                  # the shape's own rules, with the key path
-            from assets_gen.surfaces import validate_facets
+            from assets_gen.surfaces import validate_facets, whole_periods
 
             try:
                 validate_facets(kw["shape"], kw["facets"], kw["sphere_kind"])
             except ValueError as exc:
                 ctx.fail("surface.facets", str(exc))
-            per = params.get("periods")
-            if per is not None and kw["shape"] in ("sine", "sine2") and abs(kw["facets"] * per - round(
-                    kw["facets"] * per)) > 1e-9:
-                ctx.fail("surface.periods", f"facets * periods must be an integer, got {kw['facets']} * {per:g}")
+            if "periods" in params:
+                try:
+                    whole_periods(kw["facets"], params["periods"])
+                except ValueError as exc:
+                    ctx.fail("surface.periods", str(exc))
     c = data.get("camera", {})
     ctx.check_keys(c, _KEYS["camera"], "camera")
     kw["projection"] = ctx.choice(c, "projection", "camera", ("orthographic", "perspective"), "orthographic")
@@ -273,15 +275,14 @@ def _request_from_data(data: dict, ctx: "_Ctx", base: Path, overrides: dict | No
     kw["fov_deg"] = fov
     if kw["up"] is not None and not any(kw["up"]):
         ctx.fail("camera.up", "must not be zero length")
-    if kw["eye"] is not None and kw["target"] is not None:
+    if kw["eye"] is not None and kw["target"] is not None:      # the camera's own check (its target may
+        from .camera import look_at_problem                     # default to the shape's centre otherwise)
+
+        problem = look_at_problem(kw["eye"], kw["target"], kw["up"] or (0.0, 1.0, 0.0))
         view = [t - e for e, t in zip(kw["eye"], kw["target"])]
-        if not any(view):
+        if problem == "same":
             ctx.fail("camera.eye", f"must differ from camera.target, both are {list(kw['eye'])}")
-        up = kw["up"] or (0.0, 1.0, 0.0)
-        cross = (view[1] * up[2] - view[2] * up[1], view[2] * up[0] - view[0] * up[2],
-                 view[0] * up[1] - view[1] * up[0])
-        norm = lambda v: math.sqrt(sum(x * x for x in v))  # noqa: E731
-        if not norm(cross) > 1e-9 * norm(view) * norm(up):
+        if problem == "parallel":
             ctx.fail("camera.up", f"must not be parallel to the view direction (target - eye = {view})")
     lights = []
     raw_lights = data.get("light", [])
