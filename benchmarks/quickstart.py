@@ -22,7 +22,8 @@ processes, alternating base and this checkout so that both see the same state of
 * **the sweep**: the README's sweep at 256^2 (``meshshade sweep sphere --facets
   4,8,16,32,64,128 --modes all --normals analytic,angle --size 256 --jobs 2``, 12 jobs) into an
   empty directory, ``--sweep-runs`` runs of each side alternately; throughput is jobs per second
-  of the whole command's wall time.
+  of the whole command's wall time. Then the same sweep with ``--no-flip``: FLIP, on by default
+  in a sweep, is most of a job's time, and this shows what the rest costs.
 * **the same results**: the two sides' quickstart directories hold the same files; every EXR
   and grey PNG has the same pixels, and ``metrics.json`` is the same but for its timings,
   versions and git sha; the error PNGs are compared pixel by pixel and their differing pixels
@@ -142,13 +143,13 @@ def _quickstart(sides: dict, work: Path, runs: int, cache_root: Path | None) -> 
     return summary
 
 
-def _sweep(sides: dict, work: Path, runs: int, cache_root: Path | None) -> dict:
+def _sweep(sides: dict, work: Path, runs: int, cache_root: Path | None, extra: tuple = ()) -> dict:
     walls = {side: [] for side in sides}
     cpus = {side: [] for side in sides}
     for _ in range(runs):
         for side, tree in sides.items():
             env = _env(tree, None if cache_root is None else cache_root / side)
-            wall, _, cpu = _run([*SWEEP, "--out", str(_fresh(work / f"sweep-{side}"))], env, work)
+            wall, _, cpu = _run([*SWEEP, *extra, "--out", str(_fresh(work / f"sweep-{side}"))], env, work)
             walls[side].append(wall)
             cpus[side].append(cpu)
     return {side: {"wall_s": _stats(w), "cpu_s": _stats(cpus[side]), "jobs": SWEEP_JOBS,
@@ -232,6 +233,8 @@ def main(argv: list[str]) -> int:
             doc["quickstart_cached"] = _quickstart(sides, work, args.runs, tmp / "pycache")
             if args.sweep_runs:
                 doc["sweep"] = _sweep(sides, work, args.sweep_runs, None)
+                # FLIP is most of a job's time: the same sweep without it shows the rest
+                doc["sweep_no_flip"] = _sweep(sides, work, args.sweep_runs, None, ("--no-flip",))
             doc["load_after"] = _load()
             doc["wall_s"] = time.perf_counter() - started
         finally:
@@ -247,9 +250,10 @@ def main(argv: list[str]) -> int:
                   f"{s['cpu_s']['median']:.2f} s; render "
                   f"{s['render_s']:.2f}, write {s['write_s']:.2f}, start+imports+exit {s['start_imports_exit_s']:.2f}; "
                   + ", ".join(f"{k} {v:.2f}" for k, v in s["imports_s"].items()))
-    for side, s in doc.get("sweep", {}).items():
-        print(f"sweep              {side:<5} {s['wall_s']['median']:.1f} s, {s['jobs_per_s']:.3f} jobs/s, "
-              f"{s['cpu_s_per_job']:.2f} CPU s a job")
+    for key in ("sweep", "sweep_no_flip"):
+        for side, s in doc.get(key, {}).items():
+            print(f"{key:<18} {side:<5} {s['wall_s']['median']:.1f} s, {s['jobs_per_s']:.3f} jobs/s, "
+                  f"{s['cpu_s_per_job']:.2f} CPU s a job")
     same = doc["same_results"]
     print(f"same files: {same['same_files']}; pixels differ in {same['pixels_differ'] or 'none'} (error PNGs "
           f"apart); metrics.json the same but for timings: {same.get('metrics_same_untimed')}")

@@ -3,7 +3,9 @@
     python benchmarks/readme.py [benchmarks/results/<date>.json]
 
 Replaces the text between ``<!-- perf:begin -->`` and ``<!-- perf:end -->`` in
-docs/performance.md with the tables and the lists of met and missed targets, so that
+docs/performance.md with the tables and the lists of met and missed targets, and the blocks
+``<!-- perf:quickstart:begin -->`` and ``<!-- perf:threads:begin -->`` (to their ``...:end -->``)
+with the tables of the file's ``quickstart`` and ``threads`` documents, so that
 the page states exactly what the committed results file holds (the newest one by
 default). It only reads the results file: nothing is measured here. Nothing is
 rounded in favour of a target: "met" is the benchmark's own verdict, value <= limit.
@@ -18,6 +20,90 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 PAGE = HERE.parent / "docs" / "performance.md"
 BEGIN, END = "<!-- perf:begin -->", "<!-- perf:end -->"
+
+
+def threads_table(results: dict) -> str:
+    """The speed-up table of a ``benchmarks/threads.py`` document's ``scenes``: one row per
+    stage (in the order measured), one column per scene (1-thread ms -> 2-thread ms, ratio)."""
+    scenes = list(results)
+    stages = list(dict.fromkeys(k for s in scenes for k in results[s]["stages"]))
+    lines = ["| stage | " + " | ".join(scenes) + " |", "|---|" + "---|" * len(scenes)]
+    for k in stages:
+        cells = []
+        for s in scenes:
+            st = results[s]["stages"].get(k)
+            cells.append("-" if st is None else
+                         f"{st['1']['median_ms']:.1f} → {st['2']['median_ms']:.1f} ms, **×{st['speedup']:.2f}**")
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    loads = [f"{results[s]['load_before'][0]:.1f}–{results[s]['load_after'][0]:.1f}" for s in scenes]
+    lines.append("| load average (1 min, ours included) | " + " | ".join(loads) + " |")
+    others = [f"{results[s]['others_busy_cores']:.2f}" if results[s]["others_busy_cores"] is not None else "-"
+              for s in scenes]
+    lines.append("| cores busy with other processes | " + " | ".join(others) + " |")
+    return "\n".join(lines)
+
+
+def _threads_block(res: dict) -> str:
+    th = res["threads"]
+    return (f"From `benchmarks/results/{res['date']}.json` (`threads`): {th['runs']} runs of each thread count, "
+            f"alternating, medians; modes {', '.join(th['modes'])}, no scores.\n\n" + threads_table(th["scenes"]))
+
+
+def _s(v: float) -> str:
+    return f"{v:.2f} s"
+
+
+def _quickstart_block(res: dict) -> str:
+    qs = res["quickstart"]
+    base = qs["base"]
+    cols = [(k, side) for k in ("quickstart_cold", "quickstart_cached") for side in ("base", "this")]
+    name = {("quickstart_cold", "base"): f"{base}, no bytecode", ("quickstart_cold", "this"): "now, no bytecode",
+            ("quickstart_cached", "base"): f"{base}, bytecode", ("quickstart_cached", "this"): "now, bytecode"}
+    sides = [qs[k][side] for k, side in cols]
+
+    def row(label, cell):
+        return f"| {label} | " + " | ".join(cell(s) for s in sides) + " |"
+
+    def ms(v):
+        return "–" if v is None else f"{v * 1e3:,.0f}".replace(",", " ")
+
+    lines = [f"`{qs['quickstart_command']}` from `benchmarks/results/{res['date']}.json` (`quickstart`): fresh "
+             f"processes of {base} and of this checkout, alternately, {len(sides[0]['wall_s']['runs'])} of each "
+             f"after a warm-up; load average {qs['load_before'][0]:.1f} before and {qs['load_after'][0]:.1f} after "
+             "(medians, min–max in parentheses; ms unless marked):", "",
+             "| | " + " | ".join(name[c] for c in cols) + " |", "|---|" + "---|" * len(cols),
+             row("**wall time**", lambda s: f"**{_s(s['wall_s']['median'])}** ({s['wall_s']['min']:.2f}–"
+                                            f"{s['wall_s']['max']:.2f})"),
+             row("CPU time (user + system)", lambda s: _s(s["cpu_s"]["median"])),
+             row("start, imports and exit", lambda s: ms(s["start_imports_exit_s"])),
+             row("of which trimesh (cumulative import)", lambda s: ms(s["imports_s"].get("trimesh"))),
+             row("render (all stages)", lambda s: ms(s["render_s"])),
+             row("of which scores", lambda s: ms(s["stages_s"].get("scores"))),
+             row("of which interpolate:normal / reference / rasterize", lambda s: " / ".join(
+                 ms(s["stages_s"].get(k)) for k in ("interpolate:normal", "reference", "rasterize"))),
+             row("write (every file)", lambda s: ms(s["write_s"]))]
+    same = qs.get("same_results", {})
+    if same:
+        lines += ["", f"Same files on both sides: {'yes' if same['same_files'] else '**no**'}; EXR and grey PNG "
+                  f"pixels that differ: {same['pixels_differ'] or 'none'}; `metrics.json` the same but for its "
+                  f"timings, versions and git sha: {'yes' if same.get('metrics_same_untimed') else '**no**'}."]
+    for key, label in (("sweep", "with FLIP (the default)"), ("sweep_no_flip", "with `--no-flip`")):
+        if key in qs:
+            b, t = qs[key]["base"], qs[key]["this"]
+            lines += ["", f"**The README's sweep** {label}, {b['jobs']} jobs at 256², "
+                      f"{len(t['wall_s']['runs'])} runs of each side alternately: {b['jobs_per_s']:.2f} → "
+                      f"**{t['jobs_per_s']:.2f} jobs/s** (×{t['jobs_per_s'] / b['jobs_per_s']:.2f}; "
+                      f"{b['wall_s']['median']:.1f} → {t['wall_s']['median']:.1f} s), {b['cpu_s_per_job']:.2f} → "
+                      f"{t['cpu_s_per_job']:.2f} CPU s a job."]
+    lines += ["", f"`{qs['sweep_command']}`"]
+    return "\n".join(lines)
+
+
+#: the generated blocks of the page: (begin, end, what the results file must hold, renderer)
+BLOCKS = (
+    ("<!-- perf:quickstart:begin -->", "<!-- perf:quickstart:end -->", "quickstart", _quickstart_block),
+    ("<!-- perf:threads:begin -->", "<!-- perf:threads:end -->", "threads", _threads_block),
+)
 
 
 def _value(t: dict) -> str:
@@ -219,6 +305,12 @@ def render(res: dict) -> str:
     return "\n".join(out)
 
 
+def _fill(text: str, begin: str, end: str, body: str) -> str:
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return head + begin + "\n" + body + "\n" + end + tail
+
+
 def main(argv: list[str]) -> int:
     if argv and argv[0] in ("-h", "--help"):
         print(__doc__.strip())
@@ -240,9 +332,16 @@ def main(argv: list[str]) -> int:
     if BEGIN not in text or END not in text:
         print(f"{shown} has no {BEGIN} ... {END} block", file=sys.stderr)
         return 2
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    PAGE.write_text(head + BEGIN + "\n" + render(res) + "\n" + END + tail)
+    text = _fill(text, BEGIN, END, render(res))
+    for begin, end, key, block in BLOCKS:
+        if key not in res:
+            print(f"{path} has no {key!r} document (run without --skip-companions); {begin} left as it is")
+        elif begin in text and end in text:
+            text = _fill(text, begin, end, block(res))
+        else:
+            print(f"{shown} has no {begin} ... {end} block", file=sys.stderr)
+            return 2
+    PAGE.write_text(text)
     print(f"{shown}: benchmark tables written from {path}")
     return 0
 

@@ -1,9 +1,14 @@
 """meshshade benchmark suite: our renderer beside VTK, every shading pass against
 its floors, and what accuracy costs.
 
-Run from a checkout:  python benchmarks/run.py   (about 10 minutes on 2 cores)
+Run from a checkout:  python benchmarks/run.py   (about 15 minutes on 2 cores)
 
-It writes benchmarks/results/<date>.json and prints a table. Every figure is
+It writes benchmarks/results/<date>.json and prints a table. The file also holds, under
+``threads`` and ``quickstart``, the documents of its two companions, each run in a process
+of its own with this run's ``--runs``: ``benchmarks/threads.py`` (every stage's speed-up
+from 1 to 2 threads) and ``benchmarks/quickstart.py`` (the quickstart's wall time in 5 fresh
+processes with its breakdown, and the README's sweep in jobs per second, both against the
+commit before issue 22, ``BASE``); ``--skip-companions`` leaves them out. Every figure is
 the median of at least 7 runs after warm-up, with min and max. Nothing is
 asserted: the benchmark reports, and marks each target as met or missed.
 
@@ -63,6 +68,7 @@ MODES4 = ("flat", "gouraud", "phong", "slerp")
 SCENES = {"360": 20, "40k": 202, "1M": 1002}          # UV-sphere facets: f (f - 2) triangles
 BIG = 2238                                             # 5 004 168 triangles: the memory bound
 SIZES = (512, 2048)
+BASE = "4c0dea0"                 # the commit before issue 22: the quickstart's and sweep's "before"
 
 
 def spread(st: dict) -> str:
@@ -730,6 +736,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7, help="timed runs per figure (>= 7)")
     ap.add_argument("--out", type=Path, default=HERE / "results")
+    ap.add_argument("--skip-companions", action="store_true",
+                    help="leave out benchmarks/threads.py and benchmarks/quickstart.py")
     args = ap.parse_args()
     runs = max(7, args.runs)
     t_start = time.perf_counter()
@@ -781,6 +789,9 @@ def main():
                       # a fresh directory: one that holds another source's results is refused
                       "render_sphere": wall([*cli(), "render", "sphere", "--out",
                                              str(Path(tempfile.mkdtemp(prefix="meshshade-bench-")) / "out")], 3)}
+    if not args.skip_companions:
+        results["threads"] = companion("threads.py", "--runs", str(runs), "--wait-idle", "120")
+        results["quickstart"] = companion("quickstart.py", "--base", BASE, "--runs", "5", "--sweep-runs", "3")
     results["targets"] = evaluate_targets(results)
     results["wall_s"] = time.perf_counter() - t_start
     args.out.mkdir(parents=True, exist_ok=True)
@@ -789,6 +800,17 @@ def main():
     print_table(results)
     shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
     print(f"\nwrote {shown} in {results['wall_s']:.0f} s")
+
+
+def companion(script: str, *args: str) -> dict:
+    """Run the companion benchmark ``script`` in a process of its own, with the environment
+    this process was started with (its own allocator setting, not this run's), and return
+    the results document it writes."""
+    env = {k: v for k, v in os.environ.items() if k not in MALLOC_ENV and k != "MESHSHADE_BENCH_CHILD"}
+    with tempfile.TemporaryDirectory(prefix="meshshade-bench-") as tmp:
+        subprocess.run([sys.executable, str(HERE / script), *args, "--out", tmp], check=True, env=env, cwd=ROOT)
+        (path,) = Path(tmp).glob("*.json")
+        return json.loads(path.read_text())
 
 
 def evaluate_targets(res) -> list[dict]:
@@ -801,14 +823,11 @@ def evaluate_targets(res) -> list[dict]:
     for sc in res["scenes"]:
         tag = f"{sc['scene']} tris @ {sc['size'][0]}^2"
         r = sc["ratios"]
-        if sc["size"][0] == 512:
-            add(f"4-mode / VTK, {tag}", r["4mode_vs_vtk"], 0.6 if sc["triangles"] >= 40000 else 1.0)
-            add(f"Phong / VTK Phong, {tag}", r["phong_vs_vtk"], 2.5)
-        else:
-            add(f"4-mode / VTK, {tag}", r["4mode_vs_vtk"], 2.0, 1.0)
-            add(f"Phong / VTK Phong, {tag}", r["phong_vs_vtk"], 4.5, 2.5)
-        for m in MODES4:
-            add(f"{m} pass / floor, {tag}", r[f"{m}_pass_vs_floor"], 3.5 if m == "slerp" else 2.0, 1.5)
+        # issue 22: both cores against VTK's llvmpipe (which renders on both)
+        add(f"4-mode / VTK, {tag}", r["4mode_vs_vtk"], 0.5)
+        add(f"Phong / VTK Phong, {tag}", r["phong_vs_vtk"], 1.0 if sc["size"][0] == 512 else 1.3, 1.0)
+        # pass / plain floor is reported (docs/performance.md), no longer a target: each
+        # pass's target is its own mode floor (issue 22's decision)
         for m in sc.get("mode_floors", {}).get("modes", {}):
             add(f"{m} pass / mode floor, {tag}", r[f"{m}_pass_vs_mode_floor"], 1.5)
         if "cold_vs_steady" in r:
@@ -821,6 +840,14 @@ def evaluate_targets(res) -> list[dict]:
         add(f"peak RSS (GB), {big['triangles'] / 1e6:.0f}M tris @ 2048^2", big["peak_rss_mb"] / 1024, 2.0)
     add("meshshade --help (s)", res["cli"]["help"]["median_ms"] / 1e3, 0.3)
     add("time growth exponent, 256^2..2048^2", res["growth"]["exponent"], 1.2, 1.1)
+    qs = res.get("quickstart")
+    if qs:
+        # an installed package loads compiled bytecode ("cached"), as the README's quickstart has it
+        add("quickstart wall time (s), installed (bytecode)", qs["quickstart_cached"]["this"]["wall_s"]["median"],
+            1.5, 1.0)
+        if "sweep" in qs:
+            add(f"README sweep wall time, this / {qs['base']} (2x the throughput)",
+                qs["sweep"]["this"]["wall_s"]["median"] / qs["sweep"]["base"]["wall_s"]["median"], 0.5)
     return rows
 
 
@@ -834,6 +861,16 @@ def print_table(res):
         print(f"  {row['mode']:<20}{row['facets']:>5}{row['standalone_ms']:>9.2f} ms{row['psnr_surface']:>8.2f} dB")
     print(f"\nmeshshade render sphere (end to end): {res['cli']['render_sphere']['median_ms'] / 1e3:.2f} s; "
           f"--help {res['cli']['help']['median_ms']:.0f} ms")
+    if "threads" in res:
+        print("\nthreads, 1 -> 2 (frame): " + ", ".join(
+            f"{tag} x{sc['stages']['frame']['speedup']:.2f}" for tag, sc in res["threads"]["scenes"].items()))
+    qs = res.get("quickstart")
+    if qs:
+        for key in ("quickstart_cold", "quickstart_cached"):
+            print(f"{key}: " + ", ".join(f"{side} {s['wall_s']['median']:.2f} s" for side, s in qs[key].items()))
+        for key in ("sweep", "sweep_no_flip"):
+            if key in qs:
+                print(f"{key}: " + ", ".join(f"{side} {s['jobs_per_s']:.2f} jobs/s" for side, s in qs[key].items()))
 
 
 if __name__ == "__main__":

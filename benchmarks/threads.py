@@ -14,7 +14,8 @@ counts this benchmark's own threads too), and the cores other processes kept bus
 machine's busy time in /proc/stat less this process's CPU time): on a machine that other work
 keeps busy, a second thread has no second core to run on.
 
-It writes benchmarks/results/threads-<date>.json and prints the table docs/performance.md shows.
+It writes threads-<date>.json into ``--out`` (default benchmarks/results/; ``benchmarks/run.py``
+runs it and keeps the document in its own results file) and prints the table docs/performance.md shows.
 
 The process re-executes itself once with glibc told to keep freed memory (as benchmarks/run.py
 does), so steady-state frames reuse warm pages instead of faulting in fresh ones.
@@ -46,6 +47,7 @@ from meshshade.geometry.mesh import Mesh  # noqa: E402
 from meshshade.pipeline.frame import Clock, shade_mesh  # noqa: E402
 from meshshade.pipeline.reference import render_reference  # noqa: E402
 from meshshade.request import DEFAULT_LIGHT, unit_light  # noqa: E402
+from readme import threads_table  # noqa: E402
 
 MODES4 = ("flat", "gouraud", "phong", "slerp")
 SCENES = {"360": 20, "40k": 202, "1M": 1002}          # UV-sphere facets: f (f - 2) triangles
@@ -141,26 +143,6 @@ def bench_scene(mesh, cam, runs: int, reference: bool) -> dict:
     return out
 
 
-def table(results: dict) -> str:
-    """The speed-up table: one row per stage, one column per scene (1-thread ms -> 2-thread ms, ratio)."""
-    scenes = list(results)
-    head = "| stage | " + " | ".join(scenes) + " |"
-    lines = [head, "|---|" + "---|" * len(scenes)]
-    for k in STAGES:
-        cells = []
-        for s in scenes:
-            st = results[s]["stages"].get(k)
-            cells.append("-" if st is None else
-                         f"{st['1']['median_ms']:.1f} → {st['2']['median_ms']:.1f} ms, **×{st['speedup']:.2f}**")
-        lines.append(f"| {k} | " + " | ".join(cells) + " |")
-    loads = [f"{results[s]['load_before'][0]:.1f}–{results[s]['load_after'][0]:.1f}" for s in scenes]
-    lines.append("| load average (1 min, ours included) | " + " | ".join(loads) + " |")
-    others = [f"{results[s]['others_busy_cores']:.2f}" if results[s]["others_busy_cores"] is not None else "-"
-              for s in scenes]
-    lines.append("| cores busy with other processes | " + " | ".join(others) + " |")
-    return "\n".join(lines)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=9, help="timed runs per figure and thread count (>= 7)")
@@ -168,6 +150,7 @@ def main():
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)), help="comma-separated image sizes")
     ap.add_argument("--wait-idle", type=float, default=0.0, metavar="S",
                     help="before each scene, wait up to S seconds for other processes to leave the cores")
+    ap.add_argument("--out", type=Path, default=HERE / "results", help="directory of the results file")
     args = ap.parse_args()
     if args.runs < 7:
         ap.error("--runs must be at least 7")
@@ -193,10 +176,10 @@ def main():
                        "numpy": np.__version__},
            "runs": args.runs, "modes": list(MODES4), "threads": list(THREADS), "scenes": results,
            "wall_s": time.perf_counter() - t_start}
-    out = HERE / "results" / f"threads-{doc['date']}.json"
-    out.parent.mkdir(exist_ok=True)
+    out = args.out / f"threads-{doc['date']}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=1))
-    print(table(results))
+    print(threads_table(results))
     print(f"wrote {out}")
 
 
