@@ -22,7 +22,8 @@ processes, alternating base and this checkout so that both see the same state of
 * **the sweep**: the README's sweep at 256^2 (``meshshade sweep sphere --facets
   4,8,16,32,64,128 --modes all --normals analytic,angle --size 256 --jobs 2``, 12 jobs) into an
   empty directory, ``--sweep-runs`` runs of each side alternately; throughput is jobs per second
-  of the whole command's wall time. Then the same sweep with ``--no-flip``: FLIP, on by default
+  of the whole command's wall time, and of its jobs alone (the duration ``sweep_info.json`` records;
+  the rest is the start, the report and the exit). Then the same sweep with ``--no-flip``: FLIP, on by default
   in a sweep, is most of a job's time, and this shows what the rest costs.
 * **the same results**: the two sides' quickstart directories hold the same files; every EXR
   and grey PNG has the same pixels, and ``metrics.json`` is the same but for its timings,
@@ -146,14 +147,21 @@ def _quickstart(sides: dict, work: Path, runs: int, cache_root: Path | None) -> 
 def _sweep(sides: dict, work: Path, runs: int, cache_root: Path | None, extra: tuple = ()) -> dict:
     walls = {side: [] for side in sides}
     cpus = {side: [] for side in sides}
+    phases = {side: [] for side in sides}
     for _ in range(runs):
         for side, tree in sides.items():
             env = _env(tree, None if cache_root is None else cache_root / side)
-            wall, _, cpu = _run([*SWEEP, *extra, "--out", str(_fresh(work / f"sweep-{side}"))], env, work)
+            out = _fresh(work / f"sweep-{side}")
+            wall, _, cpu = _run([*SWEEP, *extra, "--out", str(out)], env, work)
             walls[side].append(wall)
             cpus[side].append(cpu)
+            # the jobs' own duration, as the sweep records it; the rest of the wall time is the
+            # start, the report and the exit
+            phases[side].append(json.loads((out / "sweep_info.json").read_text())["runs"][-1]["duration_s"])
     return {side: {"wall_s": _stats(w), "cpu_s": _stats(cpus[side]), "jobs": SWEEP_JOBS,
                    "jobs_per_s": SWEEP_JOBS / statistics.median(w),
+                   "jobs_phase_s": _stats(phases[side]),
+                   "jobs_phase_per_s": SWEEP_JOBS / statistics.median(phases[side]),
                    "cpu_s_per_job": statistics.median(cpus[side]) / SWEEP_JOBS} for side, w in walls.items()}
 
 

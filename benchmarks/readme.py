@@ -94,7 +94,11 @@ def _quickstart_block(res: dict) -> str:
                       f"{len(t['wall_s']['runs'])} runs of each side alternately: {b['jobs_per_s']:.2f} → "
                       f"**{t['jobs_per_s']:.2f} jobs/s** (×{t['jobs_per_s'] / b['jobs_per_s']:.2f}; "
                       f"{b['wall_s']['median']:.1f} → {t['wall_s']['median']:.1f} s), {b['cpu_s_per_job']:.2f} → "
-                      f"{t['cpu_s_per_job']:.2f} CPU s a job."]
+                      f"{t['cpu_s_per_job']:.2f} CPU s a job"
+                      + (f"; the jobs alone (the sweep's recorded duration, without its start, report and "
+                         f"exit): {b['jobs_phase_per_s']:.2f} → {t['jobs_phase_per_s']:.2f} jobs/s "
+                         f"(×{t['jobs_phase_per_s'] / b['jobs_phase_per_s']:.2f})" if "jobs_phase_per_s" in t else "")
+                      + "."]
     lines += ["", f"`{qs['sweep_command']}`"]
     return "\n".join(lines)
 

@@ -253,6 +253,33 @@ def test_flip_runs_within_the_thread_budget(monkeypatch, result):
     assert seen == [[1], [1]]                # threadpoolctl sees FLIP's own OpenMP runtime, limited to 1
 
 
+def test_images_with_the_same_flip_inputs_are_evaluated_once(monkeypatch, result):
+    import flip_evaluator
+
+    calls = []
+    real = flip_evaluator.evaluate
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(flip_evaluator, "evaluate", spy)
+    phong = result.modes["phong"].image
+    # an ulp apart: the same 8-bit values, so the same LDR inputs (the HDR inputs differ in float32)
+    nudged = np.nextafter(phong, 2.0)
+    nudged[phong == 0] = 0.0
+    images = {"phong": phong, "copy": phong.copy(), "nudged": nudged, "flat": result.modes["flat"].image}
+    got = flip_images(images, result.reference.image, result.surface_mask, dynamic_ranges=("LDR",), ppd=DEFAULT_PPD,
+                      threads=1)
+    assert len(calls) == 2                    # phong (and its two equals) and flat
+    # each score is FLIP's own for that pair of inputs
+    for name, image in images.items():
+        emap, mean, _ = real(flip_inputs(result.reference.image, "LDR"), flip_inputs(image, "LDR"), "LDR",
+                             applyMagma=False, computeMeanError=True, parameters={"ppd": DEFAULT_PPD})
+        assert got[name][0].mean == mean
+        assert np.array_equal(got[name][0].error_map, emap[:, :, 0])
+
+
 def test_forked_sweep_workers_finish_after_the_parent_ran_flip(tmp_path):
     # a child forked after its parent ran FLIP's OpenMP threads hangs in its first parallel region
     # unless it runs on one thread: the sweep's workers do

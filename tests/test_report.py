@@ -25,6 +25,7 @@ from click.testing import CliRunner
 
 import meshshade.reports.sweep_figures as sweep_figures
 from figure_text import capture_figures, chromium_path, display_scales, headless_chromium, text_problems
+from meshshade.errors import InputError
 from meshshade.reports.sweep_figures import accuracy_vs_time, mode_styles
 from meshshade.reports.sweep_report import write_report
 from meshshade.reports.sweep_summary import (Point, cheapest_below_flip, cheapest_to_reach, coincident_groups,
@@ -178,7 +179,7 @@ def report_dir(tmp_path_factory):
     ended = time.time()
     with pytest.MonkeyPatch.context() as mp:
         figures = capture_figures(mp, sweep_figures)
-        write_report(out, targets=TARGETS)
+        write_report(out, targets=TARGETS, workers=1)         # captured in this process
     return {"out": out, "figures": {f.name: f for f in figures}, "began": began, "ended": ended, "spec": spec}
 
 
@@ -471,10 +472,36 @@ def test_a_report_without_sweep_info_says_it_was_not_recorded(small_dir, tmp_pat
     assert "no readable sweep_info.json" in page
 
 
+def test_figures_drawn_on_processes_are_the_ones_drawn_here(report_dir, tmp_path):
+    """The same page and the same PNGs (in the page and in figures/) with the figures drawn on two
+    spawned processes as in this one (SVGs carry random ids, so they are not compared)."""
+    pages = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        shutil.copytree(report_dir["out"], out)
+        shutil.rmtree(out / "figures")
+        pages[workers] = write_report(out, targets=TARGETS, workers=workers).read_text()
+    assert pages[1] == pages[2]
+    pngs = sorted(p.name for p in (tmp_path / "w1" / "figures").glob("*.png"))
+    assert len(pngs) >= 7 and pngs == sorted(p.name for p in (tmp_path / "w2" / "figures").glob("*.png"))
+    for name in pngs:
+        assert (tmp_path / "w1" / "figures" / name).read_bytes() == (tmp_path / "w2" / "figures" / name).read_bytes()
+        csv_name = name.replace(".png", ".csv")
+        if (tmp_path / "w1" / "figures" / csv_name).exists():
+            assert (tmp_path / "w1" / "figures" / csv_name).read_text() == \
+                (tmp_path / "w2" / "figures" / csv_name).read_text()
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2"])
+def test_a_bad_workers_count_is_refused_naming_it(small_dir, workers):
+    with pytest.raises(InputError, match="workers"):
+        write_report(small_dir, workers=workers)
+
+
 def test_a_sweep_without_flip_says_so(small_dir):
     with pytest.MonkeyPatch.context() as mp:
         figures = capture_figures(mp, sweep_figures)
-        page = write_report(small_dir).read_text()
+        page = write_report(small_dir, workers=1).read_text()
     assert "FLIP &le; 0.05: FLIP not computed in this sweep." in page
     section = _section(page, 0)
     assert section.count("FLIP not computed in this sweep") == 2          # the chart's caption, the disagreements

@@ -12,7 +12,7 @@ from scipy.ndimage import binary_erosion, gaussian_filter as scipy_gaussian
 from skimage.metrics import structural_similarity as skimage_ssim
 
 from meshshade.errors import InputError
-from meshshade.metrics.scores import (SSIM_WEIGHTS, erode_square, gaussian_filter, score, score_modes, ssim_radius,
+from meshshade.metrics.scores import (SSIM_WEIGHTS, erode_diamond, erode_square, gaussian_filter, score, score_modes, ssim_radius,
                                       structural_similarity)
 
 SHAPES = [(11, 11), (12, 40), (32, 48), (97, 33), (160, 200)]
@@ -67,6 +67,16 @@ def test_structural_similarity_of_identical_images_is_one():
     value, smap = structural_similarity(ref, ref, data_range=1.0)
     assert value == pytest.approx(1.0, abs=1e-15)
     np.testing.assert_allclose(smap, 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("radius", [0, 1, 3, 6])
+def test_erode_diamond_equals_scipy(shape, radius):
+    rng = np.random.default_rng(10 + radius)
+    mask = rng.uniform(size=shape) < 0.97
+    for m in (mask, np.ones(shape, bool), np.zeros(shape, bool)):
+        np.testing.assert_array_equal(erode_diamond(m, radius),
+                                      binary_erosion(m, iterations=radius, border_value=0) if radius else m)
 
 
 @pytest.mark.parametrize("shape", SHAPES)

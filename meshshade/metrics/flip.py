@@ -24,12 +24,14 @@ parent ran FLIP's OpenMP pool hangs in its first parallel region unless it runs 
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..io.images import srgb_encode
+from .scores import erode_square
 
 __all__ = ["FlipScore", "flip", "flip_images", "flip_radius", "flip_inputs", "magma", "DYNAMIC_RANGES"]
 
@@ -150,25 +152,30 @@ def flip_images(images: dict, reference: np.ndarray, surface_mask: np.ndarray, *
     dict name -> tuple of FlipScore, one per dynamic range, in the order given.
     """
     import flip_evaluator                       # heavy (OpenMP extension): only when FLIP runs
-    from scipy.ndimage import binary_erosion
     from threadpoolctl import threadpool_limits
 
     radius = flip_radius(ppd)
-    inner = binary_erosion(surface_mask, structure=np.ones((2 * radius + 1, 2 * radius + 1), bool), border_value=0)
+    inner = erode_square(surface_mask, radius)
     n_inner = int(inner.sum())
     out: dict = {name: [] for name in images}
     # after the import, so that threadpoolctl sees the package's own OpenMP runtime
     with threadpool_limits(limits=int(threads), user_api="openmp"):
         for dr in dynamic_ranges:
             ref = flip_inputs(reference, dr)
+            # FLIP is a function of its two inputs alone: images whose inputs are the same bytes
+            # (gouraud-signed and phong-unnormalized at 8 bits, almost always) are evaluated once
+            done: dict = {}
             for name, image in images.items():
-                emap, mean, _ = flip_evaluator.evaluate(ref, flip_inputs(image, dr), dr, inputsRGB=dr == "LDR",
-                                                        applyMagma=False, computeMeanError=True,
-                                                        parameters={"ppd": float(ppd)})
-                emap = np.ascontiguousarray(emap[:, :, 0])                  # (H, W, 1) -> (H, W) float32
-                surface = float(np.mean(emap[inner], dtype=np.float64)) if n_inner else None
-                out[name].append(FlipScore(dynamic_range=dr, ppd=float(ppd), mean=float(mean), surface=surface,
-                                           radius=radius, surface_pixels=n_inner, error_map=emap))
+                test = flip_inputs(image, dr)
+                key = hashlib.blake2b(test, digest_size=32).digest()     # not the bytes: 48 MB at 2048^2
+                if key not in done:
+                    emap, mean, _ = flip_evaluator.evaluate(ref, test, dr, inputsRGB=dr == "LDR", applyMagma=False,
+                                                            computeMeanError=True, parameters={"ppd": float(ppd)})
+                    emap = np.ascontiguousarray(emap[:, :, 0])                  # (H, W, 1) -> (H, W) float32
+                    surface = float(np.mean(emap[inner], dtype=np.float64)) if n_inner else None
+                    done[key] = FlipScore(dynamic_range=dr, ppd=float(ppd), mean=float(mean), surface=surface,
+                                          radius=radius, surface_pixels=n_inner, error_map=emap)
+                out[name].append(done[key])
     return {name: tuple(scores) for name, scores in out.items()}
 
 

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .scores import psnr
+from .scores import erode_diamond, psnr
 
 __all__ = ["REGIONS", "TERMINATOR_BAND", "SILHOUETTE_PX", "region_masks", "region_rms"]
 
@@ -40,12 +40,10 @@ def region_masks(surface_mask: np.ndarray, true_normal: np.ndarray, light) -> di
     -------
     dict region name -> (H, W) bool mask, for the names in ``REGIONS``.
     """
-    from scipy.ndimage import binary_erosion
-
     mask = np.asarray(surface_mask, dtype=bool)
     ndl = np.abs(true_normal @ np.asarray(light))
     terminator = mask & (ndl < TERMINATOR_BAND)
-    inner = binary_erosion(mask, iterations=SILHOUETTE_PX, border_value=0)
+    inner = erode_diamond(mask, SILHOUETTE_PX)
     return {"interior": inner & ~terminator, "terminator": terminator, "silhouette": mask & ~inner}
 
 

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..kernels import angle_between_soa
 
-__all__ = ["Scores", "score", "score_modes", "psnr", "structural_similarity", "gaussian_filter", "erode_square", "SSIM_SIGMA",
+__all__ = ["Scores", "score", "score_modes", "psnr", "structural_similarity", "gaussian_filter", "erode_square", "erode_diamond", "SSIM_SIGMA",
            "ssim_radius"]
 
 SSIM_SIGMA = 1.5
@@ -130,6 +130,30 @@ def erode_square(mask: np.ndarray, radius: int) -> np.ndarray:
     windows = np.lib.stride_tricks.sliding_window_view
     rows = windows(m, width, axis=0).all(axis=-1)                  # (H, W + 2 r)
     return windows(rows, width, axis=1).all(axis=-1)               # (H, W)
+
+
+def erode_diamond(mask: np.ndarray, radius: int) -> np.ndarray:
+    """Pixels whose whole diamond of ``radius`` (|dx| + |dy| <= radius) lies in ``mask``, outside
+    the image counting as outside the mask: ``scipy.ndimage.binary_erosion(mask,
+    iterations=radius, border_value=0)`` (its default cross, ``radius`` times).
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+    radius : int >= 0
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    m = np.asarray(mask, dtype=bool).copy()
+    for _ in range(radius):              # a few iterations of whole-image operations, not per pixel
+        p = np.pad(m, 1, mode="constant", constant_values=False)
+        m &= p[:-2, 1:-1]
+        m &= p[2:, 1:-1]
+        m &= p[1:-1, :-2]
+        m &= p[1:-1, 2:]
+    return m
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import html
 import json
 import math
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from datetime import datetime
 from pathlib import Path
@@ -28,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.files import atomic_write
+from ..io.files import atomic_write, cpu_budget
 from ..studies.sweeps.columns import report_columns
 from ..studies.sweeps.provenance import SWEEP_INFO_NAME, read_sweep_info
 from ..studies.sweeps.store import (DB_NAME, load_contact, read_contact, read_failures, read_modes, read_results,
@@ -118,7 +120,7 @@ def _figure(chart: Chart, caption: str) -> str:
 
 
 def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
-                 flip_target: float = DEFAULT_FLIP_TARGET) -> Path:
+                 flip_target: float = DEFAULT_FLIP_TARGET, workers: int | None = None) -> Path:
     """Write ``out_dir/report.html`` and ``out_dir/figures/*`` from ``out_dir/results.sqlite``.
 
     Parameters
@@ -129,6 +131,8 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
         for a mesh file), among those the sweep wrote (default: all, the lowest, middle and
         highest level the sweep chose).
     flip_target : the surface-FLIP target (at most this mean FLIP), answered when the rows have FLIP.
+    workers : processes that draw the figures (default: the CPUs this process may use); 1 draws
+        them in this process. The figures are the same either way.
 
     The report reads only the store and the files of ``out_dir``; it never renders.
 
@@ -143,6 +147,8 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
         raise InputError(f"out_dir: {db} holds no results yet", "out_dir")
     if not (isinstance(flip_target, (int, float)) and 0 < flip_target <= 1):
         raise InputError(f"flip_target must be a mean FLIP in (0, 1], got {flip_target!r}", "flip_target")
+    if workers is not None and not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise InputError(f"workers must be a whole number >= 1, got {workers!r}", "workers")
     targets = tuple(float(t) for t in targets)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
@@ -188,11 +194,20 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
                  f'<a href="#combo-{i}">{c.label}</a>' for i, c in enumerate(combos))
              + ' &middot; <a href="#contact">contact sheet</a> &middot; <a href="#hosts">timings by host</a>'
              + ' &middot; <a href="#all">all results</a></nav>']
-    for i, c in enumerate(combos):
-        parts.append(_combination_section(i, c, combos, modes, styles, targets, flip, theory, axis, figdir,
-                                          surfaces, surface0, n_lights, warn, decimation))
-    parts.append('<section id="contact"><h2>Contact sheet</h2>' + _contact_section(out, contact, modes, figdir, axis)
-                 + "</section>")
+    # every figure is submitted before any section is written, so that they are drawn at once
+    # on the pool's processes while this one waits for each in turn (most of a report's time is
+    # matplotlib's, in Python: threads would share one interpreter)
+    loaded = [(e, load_contact(out, e)) for e in contact]
+    plans = [_combination_charts(c, modes, styles, flip, axis, figdir, surfaces) for c in combos]
+    count = sum(len(p) for p in plans) + bool(loaded)
+    with _figure_pool(cpu_budget() if workers is None else workers, count) as pool:
+        # the contact sheet, one of the longest to draw, first: the pool takes them in order
+        sheet = pool.submit(contact_sheet, loaded, _contact_modes(loaded, modes), figdir) if loaded else None
+        charts = [{k: pool.submit(fn, *args) for k, (fn, args) in p.items()} for p in plans]
+        for i, c in enumerate(combos):
+            parts.append(_combination_section(i, c, combos, modes, targets, flip, theory, axis, surfaces, surface0,
+                                              n_lights, warn, decimation, charts[i]))
+        parts.append('<section id="contact"><h2>Contact sheet</h2>' + _contact_section(loaded, sheet) + "</section>")
     parts.append(_timings_by_host(rows, modes))
     parts.append(_failures(read_failures(db, "out_dir")))
     parts.append(_all_results(rows, meta, info))
@@ -394,8 +409,54 @@ def _coincide_caption(groups, what: str, fmt: str) -> str:
     return f" <b>Curves on one another</b> in {what}: {html.escape(listed)}."
 
 
-def _combination_section(i, c: Combination, combos, modes, styles, targets, flip, theory, axis, figdir, surfaces,
-                         surface0, n_lights, warn, decimation) -> str:
+class _InProcess:
+    """The interface of ``ProcessPoolExecutor`` that ``write_report`` uses, drawing each figure when
+    it is submitted, in this process."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args) -> Future:
+        done: Future = Future()
+        done.set_result(fn(*args))
+        return done
+
+
+def _figure_pool(workers: int, count: int):
+    """Processes to draw ``count`` figures on: at most ``workers``, or this process for one.
+
+    Started with "spawn": a forked child of a process that ran FLIP's OpenMP or holds threads can
+    hang (docs/render.md), and a spawned one imports only the figures' modules."""
+    n = min(int(workers), count)
+    if n <= 1:
+        return _InProcess()
+    return ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _combination_charts(c: Combination, modes, styles, flip, axis, figdir, surfaces) -> dict:
+    """The three charts of a combination's section: name -> (function, its arguments)."""
+    # error against cost including the refinement: every surface of the combination
+    by_surface = {}
+    for sf in surfaces:
+        srows = [r for r in c.rows if r.surface == sf]
+        if srows:
+            agg = aggregate(srows)
+            for (m, f), cell in agg.items():
+                refine = sorted(r.refine_ms for r in srows if r.mode == m and r.facets == f)
+                cell["refine_ms"] = refine[len(refine) // 2]
+            by_surface[sf] = agg
+    return {"error": (error_vs_facets, (c.agg, modes, styles, axis, axis, figdir, f"error_vs_{axis}{c.suffix}", flip)),
+            "time": (accuracy_vs_time, (c.points, modes, styles, axis, figdir, f"accuracy_vs_time{c.suffix}")),
+            "refined": (accuracy_vs_cost_refined, (by_surface, modes, [s for s in surfaces if s in by_surface],
+                                                   styles, axis, figdir, f"accuracy_vs_cost_refined{c.suffix}"))}
+
+
+def _combination_section(i, c: Combination, combos, modes, targets, flip, theory, axis, surfaces, surface0, n_lights,
+                         warn, decimation, charts: dict) -> str:
+    """The HTML of a combination's section; ``charts``: the futures of ``_combination_charts``."""
     unit = axis[:-1]
     parts = [f"<section id='combo-{i}'><h2>{c.label}</h2>"]
     if len(combos) > 1 or len(surfaces) > 1:
@@ -403,7 +464,7 @@ def _combination_section(i, c: Combination, combos, modes, styles, targets, flip
                      + (f" (the chart of error against cost including the refinement shows all "
                         f"{len(surfaces)} surfaces)" if len(surfaces) > 1 else "") + ".</p>")
     # error against facets
-    chart = error_vs_facets(c.agg, modes, styles, axis, axis, figdir, f"error_vs_{axis}{c.suffix}", flip)
+    chart = charts["error"].result()
     co = chart.notes["coincide"]
     cap = ("Each mode has its own colour, marker and line style, and the markers shrink from one mode to the next, "
            "so a curve drawn over another leaves it visible."
@@ -441,7 +502,7 @@ def _combination_section(i, c: Combination, combos, modes, styles, targets, flip
                  + f"Gouraud converges more slowly where the shadow boundary falls inside {axis}, because clipping "
                    "puts a kink there.</p>")
     # accuracy against time
-    chart = accuracy_vs_time(c.points, modes, styles, axis, figdir, f"accuracy_vs_time{c.suffix}")
+    chart = charts["time"].result()
     n = chart.notes
     cap = (f"One marker per (mode, {unit} count), joined in {unit} order and labelled with the count where a label "
            "fits" + (f" ({n['left_out']} labels left out; every point is in figures/{chart.figure.name}.csv)"
@@ -452,18 +513,7 @@ def _combination_section(i, c: Combination, combos, modes, styles, targets, flip
               f"{html.escape(', '.join(n['slow']))} lie, so that the other modes keep the width."
               if n["split"] else "") + warn)
     parts.append("<h3>Accuracy against time</h3>" + _figure(chart, cap))
-    # error against cost including the refinement: every surface of the combination
-    by_surface = {}
-    for sf in surfaces:
-        srows = [r for r in c.rows if r.surface == sf]
-        if srows:
-            agg = aggregate(srows)
-            for (m, f), cell in agg.items():
-                refine = sorted(r.refine_ms for r in srows if r.mode == m and r.facets == f)
-                cell["refine_ms"] = refine[len(refine) // 2]
-            by_surface[sf] = agg
-    chart = accuracy_vs_cost_refined(by_surface, modes, [s for s in surfaces if s in by_surface], styles, axis,
-                                     figdir, f"accuracy_vs_cost_refined{c.suffix}")
+    chart = charts["refined"].result()
     parts.append("<h3>Error against cost including the refinement</h3>" + _figure(
         chart, "Surface PSNR (filled markers, solid lines) and full-frame PSNR (open markers, dashed) against the "
                "mode's standalone time plus the curved-patch refinement's (0 for the surface 'mesh'): one marker "
@@ -556,14 +606,18 @@ def _chosen_contact(entries: list[dict], levels) -> list[dict]:
     return [have[lv] for lv in dict.fromkeys(levels)]
 
 
-def _contact_section(out: Path, entries: list[dict], modes, figdir: Path, axis: str) -> str:
-    """The contact sheet from the images the sweep wrote (``store.read_contact``)."""
-    if not entries:
+def _contact_modes(loaded: list, modes) -> list:
+    """The modes every level of the contact sheet has images of."""
+    return [m for m in modes if all(f"image_{m}" in a for _, a in loaded)]
+
+
+def _contact_section(loaded: list, sheet: Future | None) -> str:
+    """The contact sheet from the images the sweep wrote (``store.read_contact``, ``load_contact``:
+    (entry, arrays) per level), drawn by ``sheet``."""
+    if not loaded:
         return ("<p>No contact images in this directory: the sweep writes them once its jobs are done "
                 "(run it again to finish it).</p>")
-    loaded = [(e, load_contact(out, e)) for e in entries]
-    shown = [m for m in modes if all(f"image_{m}" in a for _, a in loaded)]
-    chart = contact_sheet(loaded, shown, figdir)
+    chart = sheet.result()
     h, w = loaded[0][1]["reference"].shape[:2]
     cap = (f"One row per mode, an image and its error image at each level the sweep chose, from the {w}&times;{h} "
            "images it wrote to contact/ (upsampled to the thumbnails, nearest pixel). "
