@@ -18,7 +18,9 @@ compares, with a tolerance of 0 (bit for bit):
 
 It uses only the public API (``meshshade.RenderRequest``, ``render``, ``write_outputs``,
 ``load_scene``, ``sweep``, ``SweepSpec``, ``write_profiles``), so it runs unchanged on
-both sides of a move of the internals. Exits 1 on any difference, 0 otherwise.
+both sides of a move of the internals. Exits 1 on any difference, 0 otherwise; fields that
+only this checkout's documents have (a sweep column added since REV) are counted, not
+differences.
 
 This compares two versions of our own code, so it is a tool for whoever restructures or
 optimises, not a test: the tests check the renderer against independent references.
@@ -167,13 +169,18 @@ def main(argv: list[str]) -> int:
                     if not same and d >= TOLERANCE:
                         image_bad += 1
                         print(f"{key}: images differ by {d:.3g} (tolerance {TOLERANCE:g})")
-            docs = _diff_docs(json.loads((t / "base.json").read_text()), json.loads((t / "this.json").read_text()))
-            for d in docs[:40]:
+            every = _diff_docs(json.loads((t / "base.json").read_text()), json.loads((t / "this.json").read_text()))
+            # keys only this checkout has are fields added since REV (new sweep columns, say):
+            # counted, not differences; every other difference is printed
+            added = [d for d in every if d.endswith(": only in this")]
+            docs = [d for d in every if not d.endswith(": only in this")]
+            for d in docs:
                 print(f"document {d}")
             print(f"against {rev}: {len(base.files)} arrays; "
                   f"{'identical' if not face_bad else f'{face_bad} scenes with different'} face ids; "
                   f"largest image difference {worst:.3g} (tolerance {TOLERANCE:g}); "
-                  f"{len(docs)} differences in metrics.json, sweep scores and profiles.csv")
+                  f"{len(docs)} differences in metrics.json, sweep scores and profiles.csv, and "
+                  f"{len(added)} fields only this checkout has")
             return 1 if face_bad or image_bad or docs else 0
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],

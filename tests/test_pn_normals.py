@@ -137,6 +137,24 @@ def test_a_perturbed_icosphere_gives_the_papers_formula(projection):
     assert np.abs(res.values - out.modes["phong"].values).max() > 1e-2
 
 
+def test_mid_normals_kept_on_the_mesh_serve_later_frames_of_other_faces():
+    """The mid-normals are computed once per face drawn and kept on the mesh: a later view,
+    which draws faces the first did not and some it did, still gives the paper's field; and a
+    mesh holding the kept table pickles without it."""
+    import pickle
+
+    mesh = _icosphere()
+    for eye in ((1.0, 2.0, 5.0), (-3.0, -1.0, -4.0), (0.0, 5.0, 0.5)):
+        cam = frame_camera(np.zeros(3), 1.2, (96, 72), "orthographic", eye=eye)
+        out = shade_mesh(mesh, cam, LIGHT, ("pn-normals",), want_normals=True)
+        g = out.gbuffer
+        expected, _ = _paper_normals(g, np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals))
+        np.testing.assert_allclose(out.modes["pn-normals"].normal, expected, atol=1e-13, rtol=0)
+    again = pickle.loads(pickle.dumps(mesh))
+    assert np.array_equal(again.vertices, mesh.vertices)
+    assert again.derived("pn-normals", lambda m: "fresh") == "fresh"
+
+
 def test_under_effects_the_same_normals_are_lit_per_pixel():
     # one directional light with ambient and Blinn-Phong specular, written out here
     to_light = tuple(_unit(np.asarray(LIGHT)))               # a Light's direction is given unit

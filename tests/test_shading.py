@@ -8,6 +8,7 @@ import pytest
 
 from meshshade.request import RenderRequest
 from meshshade.pipeline.render import render
+from meshshade.shading.common import clip_at_zero
 from meshshade.shading.registry import MODES, resolve_modes
 from meshshade.shading.slerp import scanline_parameters
 
@@ -137,11 +138,12 @@ def test_only_requested_modes_are_shaded():
     assert list(r.modes) == ["flat"]
     names = [s.name for s in r.plan]
     for absent in ("vertex-light", "weights", "edge-angles", "reference", "weights:perspective",
-                   "interpolate:normal"):
+                   "interpolate:normal", "runs"):
         assert absent not in names
     assert "vertex-light" not in r.time_s and r.modes["flat"].normal is None
-    # deferred: the per-pixel weights were never built, since no pass read them
-    assert "weights" not in vars(r.gbuffer) and "runs" in vars(r.gbuffer)
+    # deferred: neither the per-pixel weights nor the runs were built, since no pass read them
+    # (flat gathers one intensity per face for each covered pixel)
+    assert "weights" not in vars(r.gbuffer) and "runs" not in vars(r.gbuffer)
     r = render(RenderRequest(shape="sphere", facets=8, size=SMALL, modes=("phong",), scores=False))
     assert "edge-angles" not in [s.name for s in r.plan] and "face-normals" not in [s.name for s in r.plan]
     assert "weights" not in vars(r.gbuffer)
@@ -580,3 +582,20 @@ def test_phong_in_perspective_keeps_its_digits_for_short_normals_seen_close():
     assert s.min() < 1e-3 and s.size > 1000
     ref = np.maximum(lerp @ light.astype(np.longdouble) / s, 0.0)
     np.testing.assert_allclose(out.modes["phong"].values, ref.astype(np.float64), atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 65_535, 65_536, 65_537, 200_003])
+def test_clip_at_zero_is_np_maximum_bit_for_bit(n):
+    rng = np.random.default_rng(n)
+    x = rng.standard_normal(n) * 10.0 ** rng.integers(-320, 300, n)   # subnormals to huge
+    special = np.array([0.0, -0.0, np.nan, -np.nan, np.inf, -np.inf, 5e-324, -5e-324])
+    x[: min(n, special.size)] = special[: min(n, special.size)]
+    want = np.maximum(x, 0.0)
+    for got in (clip_at_zero(x), clip_at_zero(x[::-1].copy())[::-1], clip_at_zero(x.copy(), out=None)):
+        assert got.view(np.uint64).tolist() == want.view(np.uint64).tolist()
+    inplace = x.copy()
+    assert clip_at_zero(inplace, out=inplace) is inplace
+    assert inplace.view(np.uint64).tolist() == want.view(np.uint64).tolist()
+    if n > 3:                                  # a strided view as input
+        view = x[1::2]
+        assert clip_at_zero(view).view(np.uint64).tolist() == np.maximum(view, 0.0).view(np.uint64).tolist()

@@ -83,8 +83,40 @@ class Mesh:
     faces: np.ndarray
     vertex_normals: np.ndarray
 
+    def __post_init__(self):
+        # the tables of ``derived``: made here, not on first use, so that two threads never
+        # make two of them
+        object.__setattr__(self, "_derived", {})
+
+    def __getstate__(self) -> dict:
+        # the derived tables are caches, rebuilt where needed (and may hold locks)
+        return {k: v for k, v in self.__dict__.items() if k != "_derived"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.__post_init__()
+
     def __repr__(self) -> str:
         return f"<Mesh {len(self.vertices)} vertices, {len(self.faces)} faces>"
+
+    def derived(self, key: str, build):
+        """A table derived from this mesh alone that a shading mode keeps for its later frames,
+        as the mesh keeps its own (face normals, edge tables): ``build(mesh)`` the first time
+        ``key`` is asked for, the same object every time after.
+
+        A mode's pass runs on the bands of a frame on several threads: two first calls at once
+        may both build, and both get the one kept (``dict.setdefault`` is atomic), so ``build``
+        must only allocate; a table that fills itself in later guards that itself.
+
+        Parameters
+        ----------
+        key : str, one per kind of table (the mode's name, say).
+        build : callable ``(Mesh) -> object``.
+        """
+        table = self._derived.get(key)
+        if table is None:
+            table = self._derived.setdefault(key, build(self))
+        return table
 
     @classmethod
     def from_arrays(cls, vertices, faces, vertex_normals) -> "Mesh":

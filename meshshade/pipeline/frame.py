@@ -127,6 +127,10 @@ def _shade_mesh(mesh, camera, light, modes, may_cull, want_normals, clock, effec
         gbuf = rasterize(proj.xy, proj.depth01, proj.inv_w, proj.depth, mesh.faces, camera.size,
                          cull_back=cull, perspective=camera.projection == "perspective", faces_t=mesh.faces_t,
                          threads=threads)
+        if modes:
+            # the coverage mask, which every pass's image is scattered through: part of the
+            # rasterizer's output, built here rather than by whichever pass scatters first
+            gbuf.mask
     diagnostics = dict(back_face_culling=bool(cull), eye_inside_closed_mesh=bool(eye_inside),
                        degenerate_faces=gbuf.stats.faces_degenerate, culled_faces=gbuf.stats.faces_culled,
                        covered_pixels=int(gbuf.pixel.size))
@@ -134,6 +138,7 @@ def _shade_mesh(mesh, camera, light, modes, may_cull, want_normals, clock, effec
     if "runs" in needs:
         with clock("runs"):
             gbuf.runs.chunks
+            gbuf.thin_pixels                # the runs of thin faces, which the run passes take per pixel
     if "weights" in needs:
         with clock("weights"):
             gbuf.weights

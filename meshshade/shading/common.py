@@ -29,12 +29,25 @@ import numpy as np
 
 from .registry import ModeResult
 
-__all__ = ["PHONG_MIN_LENGTH", "finish", "finish_fast", "by_chunks", "run_sign", "run_corner_light",
-           "corner_normals", "toward_viewer"]
+__all__ = [
+    "PHONG_MIN_LENGTH",
+    "by_chunks",
+    "clip_at_zero",
+    "corner_normals",
+    "finish",
+    "finish_fast",
+    "run_corner_light",
+    "run_sign",
+    "toward_viewer",
+]
 
 #: Lerped unit normals shorter than this have no reliable direction (exactly
 #: antiparallel vertex normals give 0/0); the face normal is used instead.
 PHONG_MIN_LENGTH = 1e-8
+
+#: Read-only zeros, the second operand of ``clip_at_zero`` (512 KB: a block of it stays in cache)
+_ZEROS = np.zeros(1 << 16)
+_ZEROS.flags.writeable = False
 
 
 def finish(name: str, gbuf, values: np.ndarray, normal: np.ndarray | None = None, **diagnostics) -> ModeResult:
@@ -131,6 +144,33 @@ def by_chunks(gbuf, ctx, kernel) -> tuple[np.ndarray, np.ndarray]:
     for c in runs.chunks:
         hard.append(kernel(gbuf, ctx, c, values[c.lo:c.hi]))
     return values, np.concatenate(hard)
+
+
+def clip_at_zero(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """max(0, x) elementwise, bit for bit ``np.maximum(x, 0.0)`` (NaN kept, -0.0 made +0.0),
+    about 3 times as fast on cache-resident arrays.
+
+    NumPy's ``maximum`` runs its SIMD loop only when both operands are arrays; against the
+    scalar 0.0 it takes a generic loop (0.52 ns per float64 here against 0.17 for two
+    arrays of 65 536), so the scalar is replaced by blocks of a zero array.
+
+    Parameters
+    ----------
+    x : (n,) float64
+    out : (n,) float64 or None
+        Where to write (``x`` itself for in place); a new array when None.
+
+    Returns
+    -------
+    (n,) float64, ``out``
+    """
+    if out is None:
+        out = np.empty_like(x)
+    block = _ZEROS.size
+    for a in range(0, x.size, block):         # a loop over blocks of 65 536 values
+        b = min(a + block, x.size)
+        np.maximum(x[a:b], _ZEROS[:b - a], out=out[a:b])
+    return out
 
 
 def run_sign(gbuf) -> np.ndarray | None:

@@ -37,10 +37,11 @@ the world, not on screen), so both modes declare ``projections=("orthographic",)
 Along a run the polynomial is a quadratic in the pixel offset k: with its value P0 at the
 first pixel, its first difference D1 = I(1) - I(0) and its constant second difference
 D2 = 2 T5, the forward-difference recurrence (Bishop & Weimer: two additions per pixel)
-Delta_{k+1} = Delta_k + D2, I_{k+1} = I_k + Delta_k becomes two cumulative sums
-(``np.cumsum``) down a table with one column per run, the runs of a chunk grouped by length
-class (``chunk_values``): every run's sums start from its own values, so the image does not
-depend on the run chunking. The per-face set-up is vectorised over the faces drawn.
+Delta_{k+1} = Delta_k + D2, I_{k+1} = I_k + Delta_k is stepped over the offset k along the
+runs, all the runs longer than k at once (``forward_differences``): every run's sums start
+from its own values, so the image does not depend on the run chunking or the bands. The
+per-face set-up is vectorised over the faces drawn (``face_rows``, ``taylor_coefficients``),
+the per-run one over the runs (``run_differences``).
 
 Pixels whose face has a short centre normal (|N_c|^2 < 1e-2, where the series in u does not
 converge over the face) and the pixels of thin faces (``meshshade.raster.THIN_FACE``, whose
@@ -56,8 +57,8 @@ from .common import finish
 from .phong import phong_normals
 from .registry import ModeResult, ModeSpec, register
 
-__all__ = ["EXPANSION_POINTS", "taylor_coefficients", "run_differences", "forward_differences", "chunk_values",
-           "fast_phong_values", "shade", "shade_fast_phong", "shade_fast_phong_vertex"]
+__all__ = ["EXPANSION_POINTS", "face_rows", "fast_phong_values", "forward_differences", "run_differences", "shade",
+           "shade_fast_phong", "shade_fast_phong_vertex", "taylor_coefficients"]
 
 #: Where the expansion is taken: the face's centroid on screen, or its corner 0.
 EXPANSION_POINTS = ("centroid", "vertex")
@@ -65,6 +66,50 @@ EXPANSION_POINTS = ("centroid", "vertex")
 #: Below this squared length of the centre normal the series in u = (s - i) / i is not
 #: reliable over the face (u reaches O(1)), as Phong's scalar path's ``s^2 < 1e-2``.
 MIN_CENTRE_S2 = 1e-2
+
+#: Faces per block of the Taylor set-up (``taylor_coefficients``), at most.
+TAYLOR_BLOCK = 1 << 14
+
+#: Runs per block of the per-run set-up (``fast_phong_values``), at most.
+RUN_BLOCK = 1 << 16
+
+
+def _blocks(count: int, most: int) -> list[slice]:
+    """``count`` items cut into the fewest consecutive blocks of at most ``most`` items, of
+    about equal size (so that no small last block pays a block's calls for a few items)."""
+    blocks = max(1, -(-count // most))
+    return [slice(i * count // blocks, (i + 1) * count // blocks) for i in range(blocks)]
+
+
+def face_rows(face: np.ndarray, n_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct faces of ``face`` and each entry's row among them, by a direct index table.
+
+    The result equals ``np.unique(face, return_inverse=True)`` but costs O(R + F) instead of
+    a sort of the R entries (at a million triangles and 2048^2, 1.3 million runs: 3 ms
+    instead of 54).
+
+    Parameters
+    ----------
+    face : (R,) intp
+        Face ids (the runs' faces), each in [0, n_faces).
+    n_faces : int
+        F, the mesh's face count.
+
+    Returns
+    -------
+    faces : (k,) intp
+        The distinct ids, ascending.
+    row : (R,) intp
+        ``faces[row] == face``.
+    """
+    drawn = np.zeros(n_faces, dtype=bool)
+    drawn[face] = True
+    faces = np.flatnonzero(drawn)
+    # np.empty: only the drawn faces' entries are written and read, so the pages of the
+    # others are never touched
+    table = np.empty(n_faces, dtype=np.intp)
+    table[faces] = np.arange(faces.size, dtype=np.intp)
+    return faces, table.take(face)
 
 
 def taylor_coefficients(gbuf, ctx, faces: np.ndarray, at: str = "centroid"):
@@ -90,151 +135,292 @@ def taylor_coefficients(gbuf, ctx, faces: np.ndarray, at: str = "centroid"):
     short : (k,) bool
         Faces whose centre normal is shorter than ``sqrt(MIN_CENTRE_S2)``.
     """
-    setup = gbuf.setup
-    vid = setup.vid(faces)
-    a1, b1, a2, b2, x0, y0 = setup.planes(faces, vid)       # w_j = a_j (x - x0) + b_j (y - y0)
-    if at == "centroid":
-        px = (setup.X[vid[0]] + setup.X[vid[1]] + setup.X[vid[2]]) / 3.0
-        py = (setup.Y[vid[0]] + setup.Y[vid[1]] + setup.Y[vid[2]]) / 3.0
-    else:
-        px, py = x0, y0
-    vnt, light = ctx.mesh.vertex_normals_t, ctx.light
-    c = a = b = i = g = h = d = e = f = 0.0
-    for axis in range(3):                         # dot products summed axis by axis, (k,) each
-        n0, n1, n2 = (vnt[axis][v] for v in vid)
-        e1, e2 = n1 - n0, n2 - n0
-        ga = a1 * e1 + a2 * e2                    # A = dN/dx, B = dN/dy of N = N0 + w1 E1 + w2 E2
-        gb = b1 * e1 + b2 * e2
-        nc = (n0 + n1 + n2) / 3.0 if at == "centroid" else n0
-        la = light[axis]
-        c = c + la * nc
-        a = a + la * ga
-        b = b + la * gb
-        i = i + nc * nc
-        g = g + 2.0 * ga * nc
-        h = h + 2.0 * gb * nc
-        d = d + ga * ga
-        e = e + 2.0 * ga * gb
-        f = f + gb * gb
-    if not gbuf.all_front:                        # n = N . L is negated on back faces
-        sign = gbuf.face_sign[faces]
-        c, a, b = c * sign, a * sign, b * sign
-    short = i < MIN_CENTRE_S2
-    i = np.where(short, 1.0, i)                   # those faces take Phong's explicit path
-    r = 1.0 / np.sqrt(i)
-    ii = i * i
-    T = np.empty((6, faces.size))
-    T[0] = c * r
-    T[1] = (2.0 * b * i - c * h) / (2.0 * i) * r
-    T[2] = (2.0 * a * i - c * g) / (2.0 * i) * r
-    T[3] = (3.0 * c * h * h - 4.0 * c * f * i - 4.0 * b * h * i) / (8.0 * ii) * r
-    T[4] = (3.0 * c * g * h - 2.0 * c * e * i - 2.0 * b * g * i - 2.0 * a * h * i) / (4.0 * ii) * r
-    T[5] = (3.0 * c * g * g - 4.0 * c * d * i - 4.0 * a * g * i) / (8.0 * ii) * r
+    k = faces.size
+    T, px, py, short = np.empty((6, k)), np.empty(k), np.empty(k), np.empty(k, dtype=bool)
+    sign = None if gbuf.all_front else gbuf.face_sign
+    # in blocks of faces: the set-up's two dozen (k,) temporaries stay in cache (at a million
+    # triangles, 160 000 faces drawn at 512^2: 11 ms instead of 16)
+    for sl in _blocks(k, TAYLOR_BLOCK):
+        _taylor_block(gbuf.setup, ctx.mesh.vertex_normals_t, ctx.light, sign, faces[sl], at,
+                      T[:, sl], px[sl], py[sl], short[sl])
     return T, px, py, short
 
 
-def run_differences(T: np.ndarray, xs: np.ndarray, y: np.ndarray):
+def _taylor_block(setup, vnt, light, sign, faces, at, T, px, py, short) -> None:
+    """``taylor_coefficients`` of one block of faces (m,), into the views ``T`` (6, m),
+    ``px``, ``py`` (m,) float64 and ``short`` (m,) bool; ``sign`` (F,) is the face sign, or
+    None when every face drawn is front-facing.
+
+    Every value is the same sequence of float64 operations as the expression in the comment
+    above it, evaluated left to right (T1 = (2.0 * b * i - c * h) / (2.0 * i) * r, with r =
+    1 / sqrt(i)), so neither the blocks nor the in-place forms (``out=``) change a bit; the
+    products that several coefficients share (2 b, 3 c, 3 c g, ...) are formed once.
+    """
+    vid = setup.vid(faces)
+    a1, b1, a2, b2, x0, y0 = setup.planes(faces, vid)       # w_j = a_j (x - x0) + b_j (y - y0)
+    X, Y = setup.X, setup.Y
+    if at == "centroid":                                      # ((x0 + x1) + x2) / 3
+        np.add(x0, X.take(vid[1]), out=px)
+        px += X.take(vid[2])
+        px /= 3.0
+        np.add(y0, Y.take(vid[1]), out=py)
+        py += Y.take(vid[2])
+        py /= 3.0
+    else:
+        px[:], py[:] = x0, y0
+    m = faces.size
+    t = np.empty(m)
+    for axis in range(3):                         # dot products summed axis by axis, (m,) each
+        row = vnt[axis]
+        n0, n1, n2 = row.take(vid[0]), row.take(vid[1]), row.take(vid[2])
+        if at == "centroid":
+            nc = n0 + n1
+            nc += n2
+            nc /= 3.0
+        else:
+            nc = n0
+        n1 -= n0                                  # E1, E2: N = N0 + w1 E1 + w2 E2
+        n2 -= n0
+        ga = a1 * n1                              # A = dN/dx = a1 E1 + a2 E2
+        np.multiply(a2, n2, out=t)
+        ga += t
+        n1 *= b1                                  # B = dN/dy = b1 E1 + b2 E2
+        n2 *= b2
+        gb = n1
+        gb += n2
+        la = light[axis]
+        ga2 = 2.0 * ga                            # (2 A) . N_c and (2 A) . B
+        if axis == 0:                             # the first terms of the nine sums
+            c, a, b = la * nc, la * ga, la * gb
+            i, d, f = nc * nc, ga * ga, gb * gb
+            g, e = ga2 * nc, ga2 * gb
+            h = 2.0 * gb
+            h *= nc
+            continue
+        np.multiply(la, nc, out=t)
+        c += t
+        np.multiply(la, ga, out=t)
+        a += t
+        np.multiply(la, gb, out=t)
+        b += t
+        np.multiply(nc, nc, out=t)
+        i += t
+        np.multiply(ga2, nc, out=t)
+        g += t
+        np.multiply(ga2, gb, out=t)
+        e += t
+        np.multiply(2.0, gb, out=t)
+        t *= nc
+        h += t
+        np.multiply(ga, ga, out=t)
+        d += t
+        np.multiply(gb, gb, out=t)
+        f += t
+    # the sums were written as 0.0 + x + y + z, and 0.0 + (-0.0) is +0.0: adding 0.0 once at
+    # the end gives the same signed zeros (i, d, f are sums of squares, never -0.0)
+    for acc in (c, a, b, g, h, e):
+        acc += 0.0
+    if sign is not None:                          # n = N . L is negated on back faces
+        s = sign.take(faces)
+        c *= s
+        a *= s
+        b *= s
+    np.less(i, MIN_CENTRE_S2, out=short)
+    np.copyto(i, 1.0, where=short)                # those faces take Phong's explicit path
+    r = np.sqrt(i)
+    np.divide(1.0, r, out=r)                      # 1 / sqrt(i)
+    ii = i * i
+    q = t
+    np.multiply(c, r, out=T[0])
+    # T1 = (2 b i - c h) / (2 i) r and T2 = (2 a i - c g) / (2 i) r
+    twice_b, twice_a, twice_i = 2.0 * b, 2.0 * a, 2.0 * i
+    for out, lin2, grad in ((T[1], twice_b, h), (T[2], twice_a, g)):
+        np.multiply(lin2, i, out=out)
+        np.multiply(c, grad, out=q)
+        out -= q
+        out /= twice_i
+        out *= r
+    # T3 = (3 c h h - 4 c f i - 4 b h i) / (8 i^2) r
+    c3, c4, ii8 = 3.0 * c, 4.0 * c, 8.0 * ii
+    T3 = T[3]
+    np.multiply(c3, h, out=T3)
+    T3 *= h
+    np.multiply(c4, f, out=q)
+    q *= i
+    T3 -= q
+    np.multiply(4.0, b, out=q)
+    q *= h
+    q *= i
+    T3 -= q
+    T3 /= ii8
+    T3 *= r
+    # T4 = (3 c g h - 2 c e i - 2 b g i - 2 a h i) / (4 i^2) r
+    c3g = c3 * g
+    T4 = T[4]
+    np.multiply(c3g, h, out=T4)
+    np.multiply(2.0, c, out=q)
+    q *= e
+    q *= i
+    T4 -= q
+    np.multiply(twice_b, g, out=q)
+    q *= i
+    T4 -= q
+    np.multiply(twice_a, h, out=q)
+    q *= i
+    T4 -= q
+    np.multiply(4.0, ii, out=q)
+    T4 /= q
+    T4 *= r
+    # T5 = (3 c g g - 4 c d i - 4 a g i) / (8 i^2) r
+    T5 = T[5]
+    np.multiply(c3g, g, out=T5)
+    np.multiply(c4, d, out=q)
+    q *= i
+    T5 -= q
+    np.multiply(4.0, a, out=q)
+    q *= g
+    q *= i
+    T5 -= q
+    T5 /= ii8
+    T5 *= r
+
+
+def run_differences(T: np.ndarray, px: np.ndarray, py: np.ndarray, face: np.ndarray, col: np.ndarray,
+                    row: np.ndarray, p0: np.ndarray, d1: np.ndarray | None, d2: np.ndarray | None) -> None:
     """The quadratic along each run: its value, first and second forward differences.
+
+    Along a run (one face, one row y, x = xs + k relative to the expansion point) the
+    polynomial is a quadratic in the pixel offset k:
+
+        p0 = (T5 xs + (T4 y + T2)) xs + (T3 y + T1) y + T0     (I(0))
+        d1 = T5 (2 xs + 1) + (T4 y + T2)                        (I(1) - I(0))
+        d2 = 2 T5                                               (I(k+2) - 2 I(k+1) + I(k))
 
     Parameters
     ----------
-    T : (6, R) float64
-        Each run's face's coefficients (``taylor_coefficients``).
-    xs, y : (R,) float64
-        The run's first pixel centre relative to the expansion point, in pixels.
-
-    Returns
-    -------
-    p0, d1, d2 : (R,) float64
-        I(0), I(1) - I(0) and the constant I(k+2) - 2 I(k+1) + I(k) = 2 T5, with I(k) the
-        polynomial at the run's k-th pixel (x = xs + k).
+    T : (6, k) float64
+        The faces' coefficients (``taylor_coefficients``).
+    px, py : (k,) float64
+        The faces' expansion points.
+    face : (r,) intp
+        Each run's face, as a row of ``T``.
+    col, row : (r,) intp
+        Each run's first column and its row.
+    p0 : (r,) float64
+        Written with I(0).
+    d1, d2 : (r,) float64 or None
+        Written with the differences (not computed when None: one-pixel runs).
     """
-    t0, t1, t2, t3, t4, t5 = T
-    lin = t4 * y + t2                              # the coefficient of x on this row
-    p0 = (t5 * xs + lin) * xs + (t3 * y + t1) * y + t0
-    d1 = t5 * (2.0 * xs + 1.0) + lin
-    return p0, d1, 2.0 * t5
+    xs = col + 0.5                                 # the first pixel's centre
+    xs -= px.take(face)
+    y = row + 0.5
+    y -= py.take(face)
+    t5 = T[5].take(face)
+    lin = T[4].take(face)                          # the coefficient of x on this row
+    lin *= y
+    lin += T[2].take(face)
+    np.multiply(t5, xs, out=p0)
+    p0 += lin
+    p0 *= xs
+    q = T[3].take(face)
+    q *= y
+    q += T[1].take(face)
+    q *= y
+    p0 += q
+    p0 += T[0].take(face)
+    if d1 is not None:
+        np.multiply(2.0, xs, out=d1)
+        d1 += 1.0
+        d1 *= t5
+        d1 += lin
+        np.multiply(2.0, t5, out=d2)
 
 
-def forward_differences(length: np.ndarray, p0: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> list:
-    """The quadratic of runs of similar length at their pixels, by forward differences.
+def forward_differences(length: np.ndarray, start: np.ndarray, p0: np.ndarray, d1: np.ndarray,
+                        d2: np.ndarray, out: np.ndarray) -> None:
+    """The quadratic of every run at its pixels, by Bishop & Weimer's forward differences,
+    into ``out``.
 
-    Delta_{k+1} = Delta_k + D2 and I_{k+1} = I_k + Delta_k, as ``np.cumsum`` down the columns
-    of a (L, k) table, one column per run (L the longest run): every run's sums start from
-    its own first values, so the result does not depend on which runs share a chunk (a
-    cumulative sum running on across runs would carry their rounding into the next).
+    Delta_0 = D1, Delta_{j+1} = Delta_j + D2 and I_0 = P0, I_{j+1} = I_j + Delta_j, run by
+    run: each run's sums start from its own first values, so the result does not depend on
+    which runs are evaluated together (a cumulative sum running on across runs would carry
+    their rounding into the next). The recurrence is stepped over the offset j along the
+    runs, every run longer than j at once: taken in order of decreasing length, those runs
+    are a prefix, and each step is two in-place additions over contiguous slices and a
+    scatter of the new pixels. A loop over offsets (up to the longest run), not over runs or
+    pixels. ``np.cumsum`` down per-run columns (padded tables, one per length class) does the
+    same additions in the same order, but at about 3.5 ns each here, since each waits on the
+    one before it through memory; a step's additions cost about 0.15 ns each once it holds a
+    few thousand runs (at 40k triangles and 2048^2 the pass took 0.4 times as long).
 
     Parameters
     ----------
     length : (k,) intp
-        Run lengths, at least 2, the longest L.
-    p0, d1, d2 : (k,) float64
-        Per run, as ``run_differences``.
-
-    Returns
-    -------
-    table : (L, k) float64
-        ``table[j, r]`` is run r's polynomial at its j-th pixel (rows j >= length[r] are
-        padding).
-    """
-    longest = int(length.max())
-    table = np.empty((longest, length.size))
-    table[0] = d1
-    table[1:] = d2
-    np.cumsum(table, axis=0, out=table)            # Delta_j = I(j + 1) - I(j), (L, k)
-    table[1:] = table[:-1]                          # I_j = I_0 + sum_{i<j} Delta_i
-    table[0] = p0
-    return np.cumsum(table, axis=0, out=table)
-
-
-def chunk_values(chunk, p0: np.ndarray, d1: np.ndarray, d2: np.ndarray, start: np.ndarray,
-                 out: np.ndarray) -> None:
-    """The polynomial at every pixel of a run chunk, into ``out`` (m,) float64.
-
-    Runs are grouped by length class (1 pixel, then [2^j, 2^(j+1))), so the padding of each
-    ``forward_differences`` table is under half of it; a loop over at most ~12 classes.
-
-    Parameters
-    ----------
-    chunk : meshshade.raster.RunChunk
-    p0, d1, d2 : (k,) float64
-        Per run of the chunk, as ``run_differences``.
+        Run lengths, at least 1.
     start : (k,) intp
-        Each run's first pixel, relative to the chunk's ``lo``.
-    out : (m,) float64
+        Each run's first pixel in ``out``.
+    p0, d1, d2 : (k,) float64
+        Per run: I(0), I(1) - I(0) and the constant second difference (``run_differences``).
+    out : (n,) float64
+        Written at ``start[r] + j`` for j < ``length[r]``.
     """
-    length = chunk.length
-    if chunk.unit:
-        out[:] = p0
+    k = length.size
+    if k == 0:
         return
-    one = length == 1
-    out[start[one]] = p0[one]
-    cls = np.frexp(length.astype(np.float64))[1]    # 2^(cls-1) <= length < 2^cls
-    cls[one] = 0
-    for c in np.unique(cls[~one]):                  # a loop over length classes, not runs
-        sel = np.flatnonzero(cls == c)
-        n = length[sel]
-        table = forward_differences(n, p0[sel], d1[sel], d2[sel])     # (L, k')
-        inside = np.arange(table.shape[0])[:, None] < n             # (L, k')
-        pixel = start[sel] + np.arange(table.shape[0])[:, None]      # (L, k')
-        out[pixel[inside]] = table[inside]
+    out[start] = p0
+    longest = int(length.max())
+    if longest == 1:
+        return
+    # the runs by decreasing length (a stable radix sort of 16-bit keys), and active[j] the
+    # number longer than j
+    key = longest - length
+    if longest < 1 << 16:
+        key = key.astype(np.uint16)
+    order = np.argsort(key, kind="stable")
+    active = (k - np.cumsum(np.bincount(length, minlength=longest + 1))).tolist()
+    longer = order[:active[1]]                     # the runs of 2 pixels or more
+    cur = p0.take(longer)                          # I_j, then Delta_j, of each of them
+    delta = d1.take(longer)
+    step = d2.take(order[:active[2]]) if longest > 2 else None
+    where = start.take(longer)
+    for j in range(1, longest):                    # a loop over offsets along the runs
+        m = active[j]
+        now = cur[:m]
+        now += delta[:m]                           # I_j = I_{j-1} + Delta_{j-1}
+        at = where[:m]
+        at += 1
+        out[at] = now
+        if j + 1 < longest:
+            m = active[j + 1]
+            nxt = delta[:m]
+            nxt += step[:m]                        # Delta_j = Delta_{j-1} + D2
 
 
 def fast_phong_values(gbuf, ctx, at: str = "centroid"):
     """Unclipped fast-Phong intensities (n,) float64 of the covered pixels, and the indices
-    (k,) intp of the pixels whose face needs Phong's explicit path (short centre normal)."""
+    (k,) intp of the pixels whose face needs Phong's explicit path (short centre normal).
+
+    The coefficients are set up once per face drawn, the differences once per run (in
+    blocks of ``RUN_BLOCK`` runs, so that their temporaries stay in cache), and the pixels
+    filled by ``forward_differences``."""
     runs = gbuf.runs
-    faces, run_face = np.unique(runs.face, return_inverse=True)
+    faces, run_face = face_rows(runs.face, gbuf.faces_t.shape[1])
     T, px, py, short = taylor_coefficients(gbuf, ctx, faces, at)
-    T = T[:, run_face]                              # (6, R): per run
-    xs = runs.col + 0.5 - px[run_face]
-    y = runs.row + 0.5 - py[run_face]
-    p0, d1, d2 = run_differences(T, xs, y)
-    values = np.empty(runs.n)
-    for ch in runs.chunks:                         # a loop over chunks, not runs
-        sl = slice(ch.a, ch.b)
-        chunk_values(ch, p0[sl], d1[sl], d2[sl], runs.start[sl] - ch.lo, values[ch.lo:ch.hi])
-    return values, runs.pixels_of(np.flatnonzero(short[run_face]))
+    r = run_face.size
+    p0 = np.empty(r)
+    d1, d2 = (None, None) if runs.unit else (np.empty(r), np.empty(r))
+    for sl in _blocks(r, RUN_BLOCK):               # a loop over blocks of runs
+        run_differences(T, px, py, run_face[sl], runs.col[sl], runs.row[sl], p0[sl],
+                        None if d1 is None else d1[sl], None if d2 is None else d2[sl])
+    if runs.unit:
+        values = p0                                # one pixel a run, in pixel order
+    else:
+        values = np.empty(runs.n)
+        forward_differences(runs.length, runs.start, p0, d1, d2, values)
+    hard = np.zeros(0, dtype=np.intp)
+    if short.any():
+        hard = runs.pixels_of(np.flatnonzero(short.take(run_face)))
+    return values, hard
 
 
 def shade(name: str, gbuf, ctx, at: str) -> ModeResult:

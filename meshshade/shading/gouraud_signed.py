@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import finish, run_corner_light
+from .common import finish
+from .gouraud import interpolate_vertex_light
 from .registry import ModeResult, ModeSpec, VertexLighting, register
 
-__all__ = ["shade_gouraud_signed", "gouraud_signed", "interpolate_diffuse_per_light"]
+__all__ = ["gouraud_signed", "interpolate_diffuse_per_light", "shade_gouraud_signed"]
 
 
 def gouraud_signed(corner_light: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -38,8 +39,7 @@ def shade_gouraud_signed(gbuf, ctx) -> ModeResult:
     (the article's sine profile "is five facets, not four"). Duff (1979):
     I_Phong = max(0, I_G / s) exactly, with s the lerped normal's length.
     """
-    values = gbuf.interpolate_runs(*run_corner_light(gbuf, ctx))
-    return finish("gouraud-signed", gbuf, np.maximum(values, 0.0, out=values))
+    return finish("gouraud-signed", gbuf, interpolate_vertex_light(gbuf, ctx, clip=False))
 
 
 def interpolate_diffuse_per_light(interpolate, n_lights: int) -> np.ndarray:
@@ -51,7 +51,7 @@ def interpolate_diffuse_per_light(interpolate, n_lights: int) -> np.ndarray:
     total = interpolate(lambda parts: parts.total)
     total -= interpolate(lambda parts: parts.diffuse_clipped)
     for k in range(n_lights):
-        total += np.maximum(interpolate(lambda parts: parts.diffuse_unclipped[k]), 0.0)
+        total += np.maximum(interpolate(lambda parts, k=k: parts.diffuse_unclipped[k]), 0.0)
     return total
 
 

@@ -27,10 +27,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import normalize
-from .common import PHONG_MIN_LENGTH, corner_normals, finish, toward_viewer
+from .common import PHONG_MIN_LENGTH, finish, toward_viewer
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
-__all__ = ["lerped_normal", "unnormalized_normals", "shade_phong_unnormalized"]
+__all__ = ["lerp_chunk", "lerped_normal", "shade_phong_unnormalized", "unnormalized_normals"]
 
 
 def lerped_normal(corner_normal: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -49,11 +49,50 @@ def lerped_normal(corner_normal: np.ndarray, weights: np.ndarray) -> np.ndarray:
             + weights[2][:, None] * corner_normal[2])
 
 
+def lerp_chunk(gbuf, ctx, sl: slice, out: np.ndarray) -> np.ndarray:
+    """``lerped_normal`` of the covered pixels ``sl`` into ``out``, not yet flipped.
+
+    The same products and sums per element as ``lerped_normal`` (so the same bits), taken
+    component by component: nine 1-D gathers from ``Mesh.vertex_normals_t`` and contiguous
+    (k,) temporaries, where the (3, n, 3) row gather and the (n, 1) x (n, 3) broadcasts over
+    every pixel at once cost 1.6 (360 triangles, 512^2) to 4 times (40k, 2048^2) as much;
+    the corner ids come from the face ids of the slice, so the pass never builds the (3, n)
+    ``GBuffer.corners``.
+
+    Parameters
+    ----------
+    gbuf : meshshade.raster.GBuffer
+    ctx : ShadeContext
+    sl : slice
+        Covered pixels a..b (k of them).
+    out : (k, 3) float64
+        Written with N_lerp = sum_j w_j N_j; returned.
+    """
+    ft, vn = gbuf.faces_t, ctx.mesh.vertex_normals_t
+    face = gbuf.face[sl]
+    corner = [ft[j].take(face) for j in range(3)]
+    w0, w1, w2 = (gbuf.weights[j][sl] for j in range(3))
+    for a in range(3):
+        x = vn[a].take(corner[0])
+        x *= w0
+        t = vn[a].take(corner[1])
+        t *= w1
+        x += t
+        t = vn[a].take(corner[2])
+        t *= w2
+        np.add(x, t, out=out[:, a])
+    return out
+
+
 def unnormalized_normals(gbuf, ctx):
     """``PixelNormals.normals`` of the mode: (n, 3) float64 lerped normals N_lerp, NOT unit
     (the lighting model lights them as they are), flipped toward the viewer on back faces;
     no diagnostics (nothing is normalised, so there is no short-normal fallback)."""
-    lerp = lerped_normal(corner_normals(gbuf, ctx), gbuf.weights)
+    n = gbuf.face.size
+    lerp = np.empty((n, 3))
+    for a in range(0, n, gbuf.pixel_chunk):      # bounded temporaries (chunks of GBuffer.pixel_chunk)
+        sl = slice(a, a + gbuf.pixel_chunk)
+        lerp_chunk(gbuf, ctx, sl, lerp[sl])
     return toward_viewer(gbuf, lerp), {}
 
 
@@ -64,14 +103,28 @@ def shade_phong_unnormalized(gbuf, ctx) -> ModeResult:
     With ``ctx.want_normals`` the normal returned is N_lerp's unit direction (Phong's
     normal; the face normal where N_lerp is shorter than ``PHONG_MIN_LENGTH``).
     """
-    lerp, _ = unnormalized_normals(gbuf, ctx)
-    values = np.maximum(lerp @ ctx.light, 0.0)
-    normal, short = None, np.zeros(0, dtype=bool)
     if ctx.want_normals:
+        lerp, _ = unnormalized_normals(gbuf, ctx)
+        values = np.maximum(lerp @ ctx.light, 0.0)
         normal, short = normalize(lerp, fallback=np.zeros(3), min_length=PHONG_MIN_LENGTH)
         if short.any():
             normal[short] = toward_viewer(gbuf, ctx.mesh.face_normals_of(gbuf.face[short]), np.flatnonzero(short))
-    return finish("phong-unnormalized", gbuf, values, normal, short_normal_fallback=int(short.sum()))
+        return finish("phong-unnormalized", gbuf, values, normal, short_normal_fallback=int(short.sum()))
+    # the image alone: N_lerp per chunk into one (k, 3) buffer, dotted with L there. The
+    # product with L stays the (k, 3) @ (3,) matmul of the definition (BLAS, whose bits do not
+    # depend on the rows batched with a row, but differ from three products and two sums)
+    n, chunk = gbuf.face.size, gbuf.pixel_chunk
+    values = np.empty(n)
+    buf = np.empty((min(n, chunk), 3))
+    sign = None if gbuf.all_front else gbuf.face_sign
+    for a in range(0, n, chunk):
+        sl = slice(a, a + chunk)
+        lerp = lerp_chunk(gbuf, ctx, sl, buf[:min(chunk, n - a)])
+        if sign is not None:                      # toward the viewer, as ``toward_viewer`` flips
+            lerp *= sign[gbuf.face[sl]][:, None]
+        np.matmul(lerp, ctx.light, out=values[sl])
+    np.maximum(values, 0.0, out=values)
+    return finish("phong-unnormalized", gbuf, values, None, short_normal_fallback=0)
 
 
 register(ModeSpec(

@@ -33,13 +33,17 @@ that costs.
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from ..kernels import normalize
-from .common import PHONG_MIN_LENGTH, finish, toward_viewer
+from .common import PHONG_MIN_LENGTH, finish
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
-__all__ = ["pn_mid_normals", "pn_normal", "pn_normals", "shade_pn_normals", "PN_EDGES"]
+__all__ = ["PN_EDGES", "MidNormalTable", "mid_normal_table", "pn_mid_normals", "pn_normal", "pn_normal_chunk",
+           "pn_normals", "pn_scratch", "shade_pn_normals"]
 
 #: The face's edges (a, b) in the order of the mid-normals: the paper's n110 (P1 P2),
 #: n011 (P2 P3) and n101 (P3 P1), with its P1, P2, P3 our corners 0, 1, 2.
@@ -104,11 +108,235 @@ def pn_normal(corner_normals: np.ndarray, mid_normals: np.ndarray, weights: np.n
     return normalize(field, fallback=fallback, min_length=PHONG_MIN_LENGTH)
 
 
+@dataclass(eq=False)
+class MidNormalTable:
+    """A mesh's PN mid-normals, one row per face drawn so far (``mid_normal_table``).
+
+    Rows are added as faces are first drawn, in that order, so the rows a frame reads lie
+    together (as in a table of the faces drawn) and only they are ever written: ``mid`` is
+    allocated for every face but touched only where rows are written (at 1M triangles and
+    512^2 a frame draws about a sixth of them).
+
+    Attributes
+    ----------
+    row : (F,) intp
+        Each face's row, -1 where not yet computed.
+    mid : (3, 3, F) float64
+        ``mid[e, a, r]`` is component a of the mid-normal of edge e (``PN_EDGES``) of the face
+        of row r, as ``pn_mid_normals`` gives it; rows 0 .. n_rows - 1 defined.
+    degenerate : (F,) bool
+        ``pn_mid_normals``'s degenerate flag per row.
+    n_rows : int
+    any_degenerate : bool
+        Some row is degenerate (when not, a frame need not look for them).
+    lock : threading.Lock
+        Held while rows are added (the bands of a frame add rows from their threads).
+    """
+
+    row: np.ndarray
+    mid: np.ndarray
+    degenerate: np.ndarray
+    n_rows: int = 0
+    any_degenerate: bool = False
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def rows_of(self, mesh, faces: np.ndarray) -> np.ndarray:
+        """The rows (k,) intp of the faces ``faces`` (k,) intp, computing those not yet done."""
+        rows = self.row.take(faces)
+        if rows.size == 0 or rows.min() >= 0:
+            return rows
+        with self.lock:
+            rows = self.row.take(faces)                              # again, under the lock
+            todo = np.unique(faces[rows < 0])
+            if todo.size:
+                ft = mesh.faces_t
+                corner_ids = np.stack([ft[k].take(todo) for k in range(3)])            # (3, m)
+                mid, degenerate = pn_mid_normals(np.take(mesh.vertices, corner_ids, axis=0),
+                                                 np.take(mesh.vertex_normals, corner_ids, axis=0))
+                new = slice(self.n_rows, self.n_rows + todo.size)
+                for e in range(3):
+                    self.mid[e][:, new] = mid[e].T
+                self.degenerate[new] = degenerate
+                self.any_degenerate = self.any_degenerate or bool(degenerate.any())
+                self.row[todo] = np.arange(new.start, new.stop)     # last: a row is read once it is set
+                self.n_rows = new.stop
+                rows = self.row.take(faces)
+        return rows
+
+
+def mid_normal_table(mesh) -> MidNormalTable:
+    """The mesh's ``MidNormalTable`` (empty at first; ``MidNormalTable.rows_of`` fills it),
+    kept on the mesh (``Mesh.derived``) for its later frames.
+
+    The mid-normals depend on the mesh alone, so they are computed once per face, for the
+    faces drawn only. Rows are ``pn_mid_normals``'s, whose arithmetic is per face, so a row
+    has the same bits whichever faces it was computed with.
+    """
+    return mesh.derived("pn-normals", _empty_table)
+
+
+def _empty_table(mesh) -> MidNormalTable:
+    n_faces = mesh.faces_t.shape[1]
+    return MidNormalTable(row=np.full(n_faces, -1, dtype=np.intp), mid=np.empty((3, 3, n_faces)),
+                          degenerate=np.zeros(n_faces, dtype=bool))
+
+
+#: Rows of a pass's float64 scratch block (``pn_scratch``): the six weight products, the
+#: field's three components, one temporary, the largest |component| and the length.
+_WW, _FIELD, _TMP, _MAX, _LEN, _ROWS = 0, 6, 9, 10, 11, 12
+
+
+def pn_scratch(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The temporaries of ``pn_normal_chunk`` for chunks of up to ``size`` pixels: a (12, size)
+    float64 block and a (3, size) intp one for the corner ids.
+
+    Allocated once per pass and reused by every chunk: fresh temporaries each chunk (a dozen
+    of 512 kB at ``GBuffer.pixel_chunk``) cost the pass as much again as its arithmetic under
+    glibc's default settings, which hand such blocks back to the system when freed.
+    """
+    return np.empty((_ROWS, size)), np.empty((3, size), dtype=np.intp)
+
+
+def pn_normal_chunk(gbuf, ctx, mid: np.ndarray, rows: np.ndarray, sl: slice, out: np.ndarray, scratch=None):
+    """``pn_normal`` of the covered pixels ``sl``, the face normal where the field is short,
+    flipped toward the viewer on back faces, into ``out``.
+
+    The same arithmetic per element as ``pn_normal`` followed by ``normalize`` (so the same
+    bits), taken component by component on contiguous (k,) temporaries: 1-D gathers from
+    ``Mesh.vertex_normals_t`` and the mesh's ``MidNormalTable``, where the (3, k, 3) row gathers, the (k, 1) x (k, 3) broadcasts and
+    the reductions along rows of three cost several times as much.
+
+    Parameters
+    ----------
+    gbuf : meshshade.raster.GBuffer
+    ctx : ShadeContext
+    mid : (3, 3, R) float64
+        ``MidNormalTable.mid``.
+    rows : (k,) intp
+        The table's row of each pixel's face (``MidNormalTable.rows_of``).
+    sl : slice
+        Covered pixels a..b (k of them).
+    out : (k, 3) float64
+        Written with the unit normals; returned.
+    scratch : (float64 (12, >= k), intp (3, >= k)) or None
+        The temporaries (``pn_scratch``); allocated here when None.
+
+    Returns
+    -------
+    out : (k, 3) float64
+    short : (k,) bool
+        Pixels given the face normal (the field no longer than ``PHONG_MIN_LENGTH``).
+    """
+    ft, vn = gbuf.faces_t, ctx.mesh.vertex_normals_t
+    face = gbuf.face[sl]
+    k = face.size
+    block, index = pn_scratch(k) if scratch is None else scratch
+    block, corner = block[:, :k], index[:, :k]
+    for j in range(3):
+        # mode='clip' with out=: NumPy's default mode='raise' gathers through a buffer then
+        # (about 2x slower); the ids are valid, so nothing is clipped
+        ft[j].take(face, out=corner[j], mode="clip")
+    w0, w1, w2 = (gbuf.weights[j][sl] for j in range(3))
+    ww = block[_WW:_WW + 6]
+    for i, (p, q) in enumerate(((w0, w0), (w1, w1), (w2, w2), (w0, w1), (w1, w2), (w2, w0))):
+        np.multiply(p, q, out=ww[i])                                 # pn_normal's weight products
+    comps, t = block[_FIELD:_FIELD + 3], block[_TMP]
+    for a in range(3):                  # pn_normal's six terms, summed in its order
+        x = comps[a]
+        vn[a].take(corner[0], out=x, mode="clip")
+        x *= ww[0]
+        for j in (1, 2):
+            vn[a].take(corner[j], out=t, mode="clip")
+            t *= ww[j]
+            x += t
+        for e in range(3):
+            mid[e, a].take(rows, out=t, mode="clip")
+            t *= ww[3 + e]
+            x += t
+    # ``normalize``'s steps: divided by the largest |component| (a maximum is exact in any
+    # order), then by the length. Its row sum (einsum over a row of three) adds the squares
+    # as (u0^2 + u2^2) + u1^2 here, so that order is kept.
+    f0, f1, f2 = comps
+    m, s2 = block[_MAX], block[_LEN]
+    np.abs(f0, out=m)
+    np.abs(f1, out=t)
+    np.maximum(m, t, out=m)
+    np.abs(f2, out=t)
+    np.maximum(m, t, out=m)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        comps /= m
+        np.multiply(f0, f0, out=s2)
+        np.multiply(f2, f2, out=t)
+        s2 += t
+        np.multiply(f1, f1, out=t)
+        s2 += t
+        np.sqrt(s2, out=s2)
+        for a in range(3):
+            np.divide(comps[a], s2, out=out[:, a])
+        m *= s2                                                      # |field|
+    # ``normalize``'s test: a finite length above the minimum (NaN fails the comparison).
+    # Its test of the components adds nothing: a finite length above 0 means a finite m > 0
+    # and n >= 1, so finite components
+    short = ~(m > PHONG_MIN_LENGTH)
+    short |= np.isinf(m)
+    if short.any():
+        out[short] = ctx.mesh.face_normals_of(face[short])
+    if not gbuf.all_front:
+        out *= gbuf.face_sign[face][:, None]                         # as ``toward_viewer``
+    return out, short
+
+
+def _degenerate_count(gbuf, flagged: list) -> int:
+    """Drawn faces with a degenerate edge that this G-buffer owns (``GBuffer.owns``), from the
+    faces ``flagged`` (a list of (k,) intp) of its pixels flagged degenerate."""
+    if not flagged:
+        return 0
+    ids = np.unique(np.concatenate(flagged))
+    return int(gbuf.owns(ids).sum())
+
+
+def _pn_pass(gbuf, ctx, normal: np.ndarray | None):
+    """The PN normals chunk by chunk (``GBuffer.pixel_chunk`` covered pixels): into ``normal``
+    (n, 3) when given, else each chunk into one scratch buffer and only N . L kept.
+
+    Returns
+    -------
+    values : (n,) float64
+        N . L, unclipped.
+    diagnostics : dict
+        As ``pn_normals``'s.
+    """
+    n, chunk = gbuf.face.size, gbuf.pixel_chunk
+    values = np.empty(n)
+    buf = None if normal is not None else np.empty((min(n, chunk), 3))
+    scratch = pn_scratch(min(n, chunk))
+    table = mid_normal_table(ctx.mesh)
+    shorts, flagged = 0, []
+    for a in range(0, n, chunk):
+        sl = slice(a, a + chunk)
+        face = gbuf.face[sl]
+        rows = table.rows_of(ctx.mesh, face)
+        out = normal[sl] if normal is not None else buf[:face.size]
+        out, short = pn_normal_chunk(gbuf, ctx, table.mid, rows, sl, out, scratch)
+        # the (k, 3) @ (3,) matmul of the unit normals, as before (BLAS: its bits do not
+        # depend on the rows batched together, but differ from three products and two sums)
+        np.matmul(out, ctx.light, out=values[sl])
+        shorts += int(np.count_nonzero(short))
+        if table.any_degenerate:
+            d = table.degenerate.take(rows)
+            if d.any():
+                flagged.append(face[d])
+    # faces are counted by the G-buffer that owns them (``GBuffer.owns``): each face once over
+    # the bands of a frame
+    return values, {"short_normal_fallback": shorts,
+                    "degenerate_edge_faces": _degenerate_count(gbuf, flagged)}
+
+
 def pn_normals(gbuf, ctx):
     """PN normals of every covered pixel, flipped toward the viewer on back faces.
 
-    The mid-normals depend on the mesh only; they are computed here for the faces drawn
-    (once per face, vectorised over them), then gathered per pixel. Where the quadratic
+    The mid-normals depend on the mesh only; they are computed once per face drawn and kept
+    for the mesh (``mid_normal_table``), then gathered per pixel. Where the quadratic
     field vanishes (shorter than ``PHONG_MIN_LENGTH``) the face normal is used, as Phong's
     short-normal fallback.
 
@@ -124,43 +352,22 @@ def pn_normals(gbuf, ctx):
         ``short_normal_fallback``: pixels given the face normal; ``degenerate_edge_faces``:
         faces drawn with a zero-length edge or a vanishing mid-normal.
     """
-    mesh = ctx.mesh
-    face = gbuf.face
-    drawn = np.zeros(len(gbuf.faces), dtype=bool)
-    drawn[face] = True
-    ids = np.flatnonzero(drawn)                                              # (m,) faces drawn
-    row = np.zeros(len(gbuf.faces), dtype=np.intp)
-    row[ids] = np.arange(ids.size)
-    ft = mesh.faces_t
-    corner_ids = np.stack([ft[k][ids] for k in range(3)])                    # (3, m)
-    mid, degenerate = pn_mid_normals(np.take(mesh.vertices, corner_ids, axis=0),
-                                     np.take(ctx.vertex_normals, corner_ids, axis=0))
-    normal = np.empty((face.size, 3))
-    short = np.zeros(face.size, dtype=bool)
-    weights, corners = gbuf.weights, gbuf.corners
-    chunk = gbuf.pixel_chunk       # the temporaries of a chunk: two (3, k, 3) gathers
-    for a in range(0, face.size, chunk):
-        sl = slice(a, a + chunk)
-        normal[sl], short[sl] = pn_normal(np.take(ctx.vertex_normals, corners[:, sl], axis=0),
-                                          np.take(mid, row[face[sl]], axis=1), weights[:, sl], np.zeros(3))
-    if short.any():
-        normal[short] = mesh.face_normals_of(face[short])
-    # faces are counted by the G-buffer that owns them (``GBuffer.owns``): each face once over
-    # the bands of a frame
-    return toward_viewer(gbuf, normal), {"short_normal_fallback": int(short.sum()),
-                                         "degenerate_edge_faces": int((degenerate & gbuf.owns(ids)).sum())}
+    normal = np.empty((gbuf.face.size, 3))
+    _, diagnostics = _pn_pass(gbuf, ctx, normal)
+    return normal, diagnostics
 
 
 def shade_pn_normals(gbuf, ctx) -> ModeResult:
     """PN normals lit by the article's light: I = max(0, N_PN . L).
 
     The explicit vector path for every pixel (the field is quadratic in the weights, so
-    no per-run scalar form as Phong's is set up); its normals are the ones returned when
-    asked for.
+    no per-run scalar form as Phong's is set up), chunk by chunk; the (n, 3) normals are
+    kept only when asked for.
     """
-    normal, diagnostics = pn_normals(gbuf, ctx)
-    values = np.maximum(normal @ ctx.light, 0.0)
-    return finish("pn-normals", gbuf, values, normal if ctx.want_normals else None, **diagnostics)
+    normal = np.empty((gbuf.face.size, 3)) if ctx.want_normals else None
+    values, diagnostics = _pn_pass(gbuf, ctx, normal)
+    np.maximum(values, 0.0, out=values)
+    return finish("pn-normals", gbuf, values, normal, **diagnostics)
 
 
 register(ModeSpec(

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import inverse_or_zero, normalize, select_int, sin_cos, slerp, tan_terms
-from .common import by_chunks, finish_fast, toward_viewer
+from ..kernels import inverse_or_zero, normalize, select_int, slerp, tan_terms
+from .common import finish_fast, toward_viewer
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
 __all__ = ["shade_slerp", "slerp_normals", "scanline_parameters"]
@@ -112,11 +112,20 @@ def _slerp_coefficients(t, theta, inv_sin_theta, cos_theta):
     c0 = sin((1-t) theta)/sin theta = cos(t theta) - cos theta * c1.
 
     ``inv_sin_theta`` is 0 where theta = 0, which gives c0 = 1, c1 = 0: exact,
-    since then P = R.
+    since then P = R. ``cos_theta`` is the caller's own temporary (it is overwritten);
+    sin and cos are ``sin_cos``'s operations in its order, in place on one temporary each
+    (the same bits, half the fresh arrays).
     """
-    c1, c0 = sin_cos(t * theta)                  # sin(t theta), cos(t theta)
+    c1 = t * theta
+    c1 *= 0.5
+    c1, c0 = tan_terms(c1)                       # tan(t theta / 2), 1 / (1 + tan^2)
+    c1 *= c0
+    c1 *= 2.0                                    # sin(t theta) = 2 t r
+    c0 *= 2.0
+    c0 -= 1.0                                    # cos(t theta) = 2 r - 1
     c1 *= inv_sin_theta
-    c0 -= cos_theta * c1
+    cos_theta *= c1
+    c0 -= cos_theta
     return c0, c1
 
 
@@ -139,35 +148,54 @@ _SPAN_MAX_D2 = float(np.nextafter(4.0, 0.0))
 _SPAN_TOLERANCE = 1e-13
 
 
-def _slerp_chunk(gbuf, ctx, c, out):
-    """Slerp intensities of one run chunk by the scalar run-length form, into ``out`` (m,);
-    returns the indices (into the covered pixels) of pixels that need the explicit vector
-    path."""
-    mesh, setup = ctx.mesh, gbuf.setup
-    rf, length = c.face, c.length
-    ry = c.row + 0.5
+#: Runs whose per-run set-up is done in one go: consecutive run chunks are grouped up to
+#: this many runs (see ``_slerp_group``). Where runs are one or two pixels (fine meshes) a
+#: chunk holds ``RUN_CHUNK_RUNS`` runs, and the set-up's ~150 NumPy calls a chunk on arrays
+#: of that size cost as much in call overhead as in arithmetic.
+_GROUP_RUNS = 1 << 14
+
+
+def _slerp_group(gbuf, ctx, group, values) -> np.ndarray:
+    """Slerp intensities of a group of consecutive run chunks by the scalar run-length form,
+    into ``values`` (n,) (the covered pixels of the G-buffer); returns the indices (into the
+    covered pixels) of pixels that need the explicit vector path.
+
+    The per-run set-up is done once for the group's runs and the per-pixel span slerp chunk
+    by chunk, with each chunk's own choice of whether its span parameters are clipped (a
+    chunk's pixels depend on its other pixels there, so the chunks stay what they are);
+    every other value comes from its own run and pixel alone, so the grouping does not
+    change a bit. Gathers are ``take`` (about twice as fast as indexing by an array here).
+    """
+    mesh, setup, runs = ctx.mesh, gbuf.setup, gbuf.runs
+    ra, rb = group[0].a, group[-1].b
+    rf, length = runs.face[ra:rb], runs.length[ra:rb]
+    ry = runs.row[ra:rb] + 0.5
     # corners of each run's face sorted by raster y (T, M, B), as corner slots 0..2: the
     # rasterizer's own sort, kept per face. i* index the per-face (3, F) tables flat.
     X, Y, n_faces = setup.X, setup.Y, len(mesh.faces)                     # contiguous 1-D gathers
-    iT, iM, iB = (setup.order[j][rf].astype(np.intp) for j in range(3))
+    oT, oB = setup.order[0].take(rf), setup.order[2].take(rf)
+    oM = 3 - oT                             # the slots are a permutation of 0, 1, 2
+    oM -= oB
+    iT, iM, iB = (o.astype(np.intp) for o in (oT, oM, oB))
     for i in (iT, iM, iB):
         i *= n_faces
         i += rf
+    # gathers, not selections among T's, M's and B's values: a select costs more here
     flat_ft = gbuf.faces_t.ravel()
-    vT, vM, vB = flat_ft[iT], flat_ft[iM], flat_ft[iB]
-    yM = Y[vM]
+    vT, vM, vB = flat_ft.take(iT), flat_ft.take(iM), flat_ft.take(iB)
+    yM = Y.take(vM)
     upper = ry < yM
     # the short edge is T->M above the middle corner, M->B below it
     vA, vC = select_int(upper, vT, vM), select_int(upper, vM, vB)
-    xT, yT, xB, yB = X[vT], Y[vT], X[vB], Y[vB]
-    xA, yA, xC, yC = X[vA], Y[vA], X[vC], Y[vC]
+    xT, yT, xB, yB = X.take(vT), Y.take(vT), X.take(vB), Y.take(vB)
+    xA, yA, xC, yC = X.take(vA), Y.take(vA), X.take(vC), Y.take(vC)
     # edge positions at the row. Both denominators are > 0: a face covers the row centres
     # ry with yT <= ry < yB, and the short edge taken is the one whose y range holds ry;
     # so u, v lie in [0, 1] (rounding is monotonic) with no clip or zero guard
     u = ry - yT
-    u /= yB - yT
+    u /= np.subtract(yB, yT, out=yB)
     v = ry - yA
-    v /= yC - yA
+    v /= np.subtract(yC, yA, out=yC)
     x_long = xB - xT
     x_long *= u
     x_long += xT
@@ -176,25 +204,25 @@ def _slerp_chunk(gbuf, ctx, c, out):
     x_short += xA
     if gbuf.perspective:
         q = gbuf.inv_w
-        q_long = (1 - u) * q[vT] + u * q[vB]
-        q_short = (1 - v) * q[vA] + v * q[vC]
-        u, v = u * q[vB] / q_long, v * q[vC] / q_short
+        q_long = (1 - u) * q.take(vT) + u * q.take(vB)
+        q_short = (1 - v) * q.take(vA) + v * q.take(vC)
+        u, v = u * q.take(vB) / q_long, v * q.take(vC) / q_short
     # per-mesh pair tables (3, F) are indexed by the corner opposite the pair: M for the
     # long edge, B for T->M and T for M->B
     i_long, i_short = iM, select_int(upper, iB, iT)
     tables = mesh.edge_tables if ctx.edge_tables is None else ctx.edge_tables
     ang, ver_e, isin_e = tables.angle.ravel(), tables.versine.ravel(), tables.inv_sin.ravel()
-    th_long, th_short = ang[i_long], ang[i_short]
-    h_tb, h_tm, h_mb = ver_e[i_long], ver_e[iB], ver_e[iT]      # pairs opposite M, B, T
-    a0, a1 = _slerp_coefficients(u, th_long, isin_e[i_long], 1.0 - h_tb)
-    b0, b1 = _slerp_coefficients(v, th_short, isin_e[i_short], 1.0 - ver_e[i_short])
+    th_long, th_short = ang.take(i_long), ang.take(i_short)
+    h_tb, h_tm, h_mb = ver_e.take(i_long), ver_e.take(iB), ver_e.take(iT)   # pairs opposite M, B, T
+    a0, a1 = _slerp_coefficients(u, th_long, isin_e.take(i_long), np.subtract(1.0, h_tb))
+    b0, b1 = _slerp_coefficients(v, th_short, isin_e.take(i_short), np.subtract(1.0, ver_e.take(i_short)))
     vl = ctx.vertex_light
-    l_long = a0 * vl[vT]
-    l_long += a1 * vl[vB]
-    l_short = b0 * vl[vA]
-    l_short += b1 * vl[vC]
+    l_long = a0 * vl.take(vT)
+    l_long += np.multiply(a1, vl.take(vB), out=xT)
+    l_short = b0 * vl.take(vA)
+    l_short += np.multiply(b1, vl.take(vC), out=xA)
     if not gbuf.all_front:
-        sign = gbuf.face_sign[rf]
+        sign = gbuf.face_sign.take(rf)
         l_long *= sign
         l_short *= sign
     # the span angle between the two edge normals P = a0 nT + a1 nB and R (b0 nT + b1 nM
@@ -205,10 +233,10 @@ def _slerp_chunk(gbuf, ctx, c, out):
     # and the h terms carry small angles without cancellation. P and R are unit, so
     # |P + R|^2 = 4 - |P - R|^2, sin theta = |P - R| |P + R| / 2, cos theta = 1 - |P - R|^2 / 2.
     up = upper.astype(np.float64)
-    low = 1.0 - up
+    low = np.subtract(1.0, up, out=yT)
     rT, rB = b0 * up, b1 * low                      # R's coefficients on nT, nM, nB
-    rM = b1 * up
-    rM += b0 * low
+    rM = np.multiply(b1, up, out=up)
+    rM += np.multiply(b0, low, out=yA)
     np.subtract(a0, rT, out=rT)                     # P - R = (xT, -rM, xB)
     np.subtract(a1, rB, out=rB)
     d2 = a0 + a1                                    # xT - rM + xB = (a0 + a1) - (b0 + b1)
@@ -216,7 +244,7 @@ def _slerp_chunk(gbuf, ctx, c, out):
     d2 -= b1
     d2 *= d2
     g = rT * h_tm
-    g += rB * h_mb
+    g += np.multiply(rB, h_mb, out=h_mb)
     g *= rM
     rT *= rB
     rT *= h_tb
@@ -226,7 +254,8 @@ def _slerp_chunk(gbuf, ctx, c, out):
     # a span angle that rounds to 0 while P != R would lose the span's lerp limit (the
     # pass would return I_long); a tiny floor keeps it, and is exact when P = R (then
     # I_short = I_long and K = 0). Spans near pi take the vector path (below).
-    np.clip(d2, _SPAN_MIN_D2, _SPAN_MAX_D2, out=d2)
+    np.maximum(d2, _SPAN_MIN_D2, out=d2)            # np.clip's values, in two cheaper passes
+    np.minimum(d2, _SPAN_MAX_D2, out=d2)
     d = np.sqrt(d2)
     s2 = np.subtract(4.0, d2, out=g)                # |P + R|^2
     s_len = np.sqrt(s2, out=s2)
@@ -237,7 +266,7 @@ def _slerp_chunk(gbuf, ctx, c, out):
     cos_s = d2
     cos_s *= -0.5
     cos_s += 1.0
-    inv_width = inverse_or_zero(x_short - x_long)
+    inv_width = inverse_or_zero(np.subtract(x_short, x_long, out=x_short))
     hard_run = half > 0.5 * _SLERP_GRAM_MAX_ANGLE
     if tables.max_angle > _SLERP_GRAM_MAX_ANGLE:              # the mesh has such edges
         hard_run |= th_long > _SLERP_GRAM_MAX_ANGLE
@@ -246,50 +275,76 @@ def _slerp_chunk(gbuf, ctx, c, out):
     # t = tan(s theta / 2) and r = 1 / (1 + t^2): sin(s theta) = 2 t r, cos(s theta) = 2 r - 1,
     # so I = c0 I_long + c1 I_short = 2 r (I_long + t K) - I_long, K = (I_short - cos theta
     # I_long) / sin theta (c1 = sin(s theta) / sin theta, c0 = cos(s theta) - cos theta c1)
-    rep = c.repeat
-    s0 = c.col + 0.5
+    s0 = runs.col[ra:rb] + 0.5
     s0 -= x_long
     s0 *= inv_width
-    if c.unit:                              # one-pixel runs: the first pixel is the last
+    # a chunk's span parameters are clipped if any of its runs' first or last leaves [0, 1]
+    # (beyond rounding): each chunk's least and greatest, as ``min(s0.min(), s_last.min())``
+    # and ``max(...)`` would take them, for all the group's chunks in four calls
+    starts = np.array([c.a - ra for c in group])
+    if runs.unit:                           # one-pixel runs: the first pixel is the last
         s_last = s0
     else:
         s_last = inv_width * (length - 1)
         s_last += s0
-    offset = c.offset
-    clip = bool(s0.size) and (min(s0.min(), s_last.min()) < -_SPAN_TOLERANCE
-                              or max(s0.max(), s_last.max()) > 1 + _SPAN_TOLERANCE)
-    if clip or gbuf.perspective:
-        s = rep(inv_width)
-        s *= offset
-        s += rep(s0)
-        np.clip(s, 0.0, 1.0, out=s)
-        if gbuf.perspective:
-            ql, qs = rep(q_long), rep(q_short)
-            s = s * qs / ((1 - s) * ql + s * qs)
-        s *= rep(half)
-        t = s
-    elif c.unit:
-        t = np.multiply(s0, half, out=s0)
-    else:                                   # s theta / 2 is linear along the run itself
-        inv_width *= half
-        t = rep(inv_width)
-        t *= offset
-        s0 *= half
-        t += rep(s0)
-    t, r = tan_terms(t)
+        for c in group:
+            if c.unit:                      # as the chunk would have it: its s0 alone
+                s_last[c.a - ra:c.b - ra] = s0[c.a - ra:c.b - ra]
+    lo0, hi0 = np.minimum.reduceat(s0, starts), np.maximum.reduceat(s0, starts)
+    if s_last is not s0:
+        lo1, hi1 = np.minimum.reduceat(s_last, starts), np.maximum.reduceat(s_last, starts)
+        lo0, hi0 = np.where(lo1 < lo0, lo1, lo0), np.where(hi1 > hi0, hi1, hi0)
+    clipped = (lo0 < -_SPAN_TOLERANCE) | (hi0 > 1 + _SPAN_TOLERANCE)
+    clipped = clipped.tolist()
     k = cos_s
     k *= l_long
     np.subtract(l_short, k, out=k)
     k *= inv_sin_s
     k *= 2.0
-    values = rep(k)
-    values *= t
-    l_long *= 2.0
-    values += rep(l_long)
-    values *= r
-    l_long *= 0.5
-    np.subtract(values, rep(l_long), out=out)
-    return gbuf.runs.pixels_of(np.flatnonzero(hard_run) + c.a)
+    l_twice = l_long * 2.0
+    # the span slerp of the chunks taking the run-linear form: s theta / 2 is linear along
+    # the run itself (the same operations as the chunk would apply, on the group's runs)
+    if not gbuf.perspective and not all(clipped):
+        s0_half = s0 * half
+        if not runs.unit:
+            inv_width_half = inv_width * half
+    # on unit chunks a run is a pixel: unclipped, the group's pixels in one go
+    lump = runs.unit and not gbuf.perspective and not any(clipped)
+    for c, clip in zip([group[0]] if lump else group, clipped):
+        lo, hi = (c.lo, group[-1].hi) if lump else (c.lo, c.hi)
+        r = slice(0, rb - ra) if lump else slice(c.a - ra, c.b - ra)
+        if clip or gbuf.perspective:
+            s = c.repeat(inv_width[r])
+            s *= c.offset
+            s += c.repeat(s0[r])
+            np.clip(s, 0.0, 1.0, out=s)
+            if gbuf.perspective:
+                ql, qs = c.repeat(q_long[r]), c.repeat(q_short[r])
+                s = s * qs / ((1 - s) * ql + s * qs)
+            s *= c.repeat(half[r])
+            t = s
+        elif c.unit:
+            t = s0_half[r]                  # the chunk's own runs: updated in place below
+        else:
+            t = c.repeat(inv_width_half[r])
+            t *= c.offset
+            t += c.repeat(s0_half[r])
+        t, rr = tan_terms(t)
+        out = c.repeat(k[r]) if not lump else k
+        out *= t
+        out += c.repeat(l_twice[r]) if not lump else l_twice
+        out *= rr
+        np.subtract(out, c.repeat(l_long[r]) if not lump else l_long, out=values[lo:hi])
+    return runs.pixels_of(np.flatnonzero(hard_run) + ra)
+
+
+def _slerp_values(gbuf, ctx) -> tuple[np.ndarray, np.ndarray]:
+    """Slerp intensities (n,) float64 of the covered pixels by the scalar run-length form,
+    unclipped, and the indices (k,) intp of the pixels it leaves to the vector path."""
+    values = np.empty(gbuf.runs.n)
+    hard = [np.zeros(0, dtype=np.intp)]
+    hard += [_slerp_group(gbuf, ctx, group, values) for group in gbuf.runs.groups(_GROUP_RUNS)]
+    return values, np.concatenate(hard)
 
 
 def shade_slerp(gbuf, ctx) -> ModeResult:
@@ -309,7 +364,7 @@ def shade_slerp(gbuf, ctx) -> ModeResult:
     ``diagnostics["antiparallel_fallback"]`` (pixels where any of the three
     slerps used it).
     """
-    values, hard = by_chunks(gbuf, ctx, _slerp_chunk)
+    values, hard = _slerp_values(gbuf, ctx)
     return finish_fast("slerp", gbuf, ctx, values, hard, slerp_normals, "antiparallel_fallback")
 
 
