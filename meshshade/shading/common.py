@@ -110,7 +110,7 @@ def finish_fast(name: str, gbuf, ctx, values: np.ndarray, hard: np.ndarray, vect
         n_hard, used = vector_path(gbuf, ctx, idx)
         values[idx] = n_hard @ ctx.light
         fallbacks += int(used.sum())
-    np.maximum(values, 0.0, out=values)
+    clip_at_zero(values, out=values)
     normal, spent = None, 0.0
     if ctx.want_normals:
         t0 = time.perf_counter()

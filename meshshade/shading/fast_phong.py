@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import finish
+from .common import clip_at_zero, finish
 from .phong import phong_normals
 from .registry import ModeResult, ModeSpec, register
 
@@ -433,7 +433,7 @@ def shade(name: str, gbuf, ctx, at: str) -> ModeResult:
     for lo in range(0, hard.size, chunk):          # in batches, as ``common.finish_fast``
         idx = hard[lo:lo + chunk]
         values[idx] = phong_normals(gbuf, ctx, idx)[0] @ ctx.light
-    np.maximum(values, 0.0, out=values)
+    clip_at_zero(values, out=values)
     return finish(name, gbuf, values, phong_fallback=int(hard.size))
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import normalize
-from .common import PHONG_MIN_LENGTH, finish, toward_viewer
+from .common import PHONG_MIN_LENGTH, clip_at_zero, finish, toward_viewer
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
 __all__ = ["lerp_chunk", "lerped_normal", "shade_phong_unnormalized", "unnormalized_normals"]
@@ -123,7 +123,7 @@ def shade_phong_unnormalized(gbuf, ctx) -> ModeResult:
         if sign is not None:                      # toward the viewer, as ``toward_viewer`` flips
             lerp *= sign[gbuf.face[sl]][:, None]
         np.matmul(lerp, ctx.light, out=values[sl])
-    np.maximum(values, 0.0, out=values)
+    clip_at_zero(values, out=values)
     return finish("phong-unnormalized", gbuf, values, None, short_normal_fallback=0)
 
 

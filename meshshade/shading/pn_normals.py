@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..kernels import normalize
-from .common import PHONG_MIN_LENGTH, finish
+from .common import PHONG_MIN_LENGTH, clip_at_zero, finish
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
 __all__ = ["PN_EDGES", "MidNormalTable", "mid_normal_table", "pn_mid_normals", "pn_normal", "pn_normal_chunk",
@@ -366,7 +366,7 @@ def shade_pn_normals(gbuf, ctx) -> ModeResult:
     """
     normal = np.empty((gbuf.face.size, 3)) if ctx.want_normals else None
     values, diagnostics = _pn_pass(gbuf, ctx, normal)
-    np.maximum(values, 0.0, out=values)
+    clip_at_zero(values, out=values)
     return finish("pn-normals", gbuf, values, normal, **diagnostics)
 
 

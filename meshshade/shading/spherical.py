@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import sin_cos
-from .common import PHONG_MIN_LENGTH, finish, toward_viewer
+from .common import PHONG_MIN_LENGTH, clip_at_zero, finish, toward_viewer
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
 __all__ = ["shade_spherical", "spherical_average", "spherical_normals", "SPHERICAL_TOLERANCE",
@@ -285,7 +285,7 @@ def shade_spherical(gbuf, ctx) -> ModeResult:
     equal-angle interpolation that, unlike the scanline ``slerp``, does not depend on the
     triangle's orientation on screen. Explicit vectors at every pixel: slower than slerp."""
     n, short, unconverged = spherical_normals(gbuf, ctx)
-    values = np.maximum(n @ ctx.light, 0.0)
+    values = clip_at_zero(n @ ctx.light)
     return finish("spherical", gbuf, values, n if ctx.want_normals else None,
                    short_normal_fallback=int(short.sum()), unconverged=int(unconverged.sum()))
 
