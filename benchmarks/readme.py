@@ -171,6 +171,19 @@ def _mode_floor_rows(res: dict) -> list[str]:
     return rows
 
 
+def _per_pixel_rows(res: dict) -> list[str]:
+    """Each pass (in a frame of its own mode) per covered pixel, in ns: its median time over the
+    scene's covered pixels."""
+    scenes, modes = _floor_scenes(res)
+    rows = ["| scene (covered pixels) | " + " | ".join(modes) + " |", "|---|" + "---|" * len(modes)]
+    for sc in scenes:
+        mf = sc["mode_floors"]
+        n = mf["covered_pixels"]
+        cells = [f"{mf['modes'][m]['pass']['median_ms'] * 1e6 / n:.3g}" for m in modes]
+        rows.append(f"| {sc['scene']} @ {sc['size'][0]}² ({n:,}) | " + " | ".join(cells) + " |")
+    return rows
+
+
 def _plain_floor_rows(res: dict) -> list[str]:
     """The same passes against the plain floor, with the plain floor, the image write and
     the covered pixels of each scene."""
@@ -252,6 +265,8 @@ def render(res: dict) -> str:
                 "within one run; the target is ≤ 1.5:", ""]
         out += _mode_floor_rows(res)
         out += [""] + _mode_floor_verdicts(res)
+        out += ["", "**Each pass per covered pixel** (ns; the same medians over the scene's covered pixels):", ""]
+        out += _per_pixel_rows(res)
         out += ["", "**The same passes against the plain floor** (pass ÷ plain floor), with the plain floor, the "
                 "time to write one mode's values into its (H, W) image (`GBuffer.scatter`, what every pass ends "
                 "with, included in the pass and not in any floor) and the covered pixels:", ""]

@@ -54,8 +54,8 @@ SCENES = {"360": 20, "40k": 202, "1M": 1002}          # UV-sphere facets: f (f -
 SIZES = (512, 2048)
 THREADS = (1, 2)
 #: the stages reported, in frame order (``frame`` is the whole of ``shade_mesh``)
-STAGES = ("rasterize", "runs", "edge-angles", "vertex-light", *(f"shade:{m}" for m in MODES4), "frame",
-          "reference")
+STAGES = ("rasterize", "runs", "edge-angles", "vertex-light", "face-light", *(f"shade:{m}" for m in MODES4),
+          "frame", "reference")
 
 
 def sphere_mesh(facets: int) -> Mesh:

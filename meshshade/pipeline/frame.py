@@ -153,8 +153,13 @@ def _shade_mesh(mesh, camera, light, modes, may_cull, want_normals, clock, effec
             with clock(stage):
                 vlight = mesh.vertex_normals @ light
             break
+    flight = None
+    if "face-light" in needs:
+        with clock("face-light"):
+            # once per frame for every band (a band computing it for itself would repeat it)
+            flight = mesh.face_normals @ light
     ctx = ShadeContext(light=light, mesh=mesh, vertex_light=vlight, want_normals=want_normals,
-                       edge_tables=tables)
+                       edge_tables=tables, face_light=flight)
     results, mode_times = {}, {}
     # the bands every pass runs on (none with one thread); made after the runs, so that they
     # are cut between the runs' chunks

@@ -167,8 +167,9 @@ def plan(request: RenderRequest) -> tuple[Stage, ...]:
            "vertex-dot-light": "N.L at the vertices (the ends of edge slerps), for ",
            "runs": "G-buffer runs (one face, one row), set up once and expanded along the row, for ",
            "edge-angles": "corner-normal angles of the faces drawn (each face's once per mesh), for ",
-           "weights": "per-pixel barycentric weights, for "}
-    for n in ("runs", "weights", "edge-angles", "vertex-light", "vertex-dot-light"):
+           "weights": "per-pixel barycentric weights, for ",
+           "face-light": "face intensities (N.L per face), for "}
+    for n in ("runs", "weights", "edge-angles", "vertex-light", "vertex-dot-light", "face-light"):
         if n in needs:
             stages.append(Stage(n, why.get(n, "needed by ") + ", ".join(needs[n])))
     fx = request.effects

@@ -40,8 +40,10 @@ __all__ = ["ModeSpec", "PixelNormals", "VertexLighting", "ShadeContext", "ModeRe
 #: * ``weights``: the per-pixel interpolation weights (``GBuffer.weights``);
 #: * ``edge-angles``: the corner-normal angle tables of the faces drawn (``ShadeContext.edge_tables``);
 #: * ``vertex-light`` / ``vertex-dot-light``: unclipped N . L per vertex (``ShadeContext.vertex_light``;
-#:   one table, named for what reads it: vertex intensities, or the ends of slerp's edges).
-STAGES = frozenset({"face-normals", "runs", "weights", "edge-angles", "vertex-light", "vertex-dot-light"})
+#:   one table, named for what reads it: vertex intensities, or the ends of slerp's edges);
+#: * ``face-light``: unclipped N_f . L per face (``ShadeContext.face_light``).
+STAGES = frozenset({"face-normals", "runs", "weights", "edge-angles", "vertex-light", "vertex-dot-light",
+                    "face-light"})
 
 
 def _stages(what: str, value) -> frozenset:
@@ -262,6 +264,8 @@ class ShadeContext:
     edge_tables : meshshade.geometry.mesh.EdgeTables or None
         The mesh's edge tables with at least the rows of the faces drawn (the pipeline's
         ``edge-angles`` stage); a pass given None uses ``mesh.edge_tables``, every row.
+    face_light : (F,) float64 or None
+        Unclipped N_f . L per face (the ``face-light`` stage); present when a mode needs it.
     """
 
     light: object
@@ -269,6 +273,7 @@ class ShadeContext:
     vertex_light: object = None
     want_normals: bool = False
     edge_tables: object = None
+    face_light: object = None
 
     @property
     def vertex_normals(self):
