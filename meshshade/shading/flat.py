@@ -36,13 +36,16 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     values repeated along the runs made the pass 1.5 to 1.6 times as long at 40k and 1M
     triangles, and each band of a frame computing the table for itself would repeat it.)
     """
-    face = gbuf.face
-    if gbuf.all_front:
-        values = ctx.face_light.take(face)
+    face, table = gbuf.face, ctx.face_light
+    if not gbuf.all_front:
+        table = table * gbuf.face_sign
+    # the clip commutes with the gather: on the table where it is the shorter (coarse meshes),
+    # else on the pixels' values
+    if table.size <= face.size:
+        values = clip_at_zero(table).take(face)
     else:
-        values = ctx.face_light * gbuf.face_sign
-        values = values.take(face)
-    clip_at_zero(values, out=values)
+        values = table.take(face)
+        clip_at_zero(values, out=values)
     normal = flat_normals(gbuf, ctx) if ctx.want_normals else None
     return finish("flat", gbuf, values, normal)
 
