@@ -190,8 +190,10 @@ def _same_results(a: Path, b: Path) -> dict:
         if pa.read_bytes() == pb.read_bytes():
             report["bytes_same"].append(name)
         if name == "metrics.json":
-            report["metrics_same_untimed"] = (_untimed(json.loads(pa.read_text()))
-                                              == _untimed(json.loads(pb.read_text())))
+            ua, ub = _untimed(json.loads(pa.read_text())), _untimed(json.loads(pb.read_text()))
+            report["metrics_same_untimed"] = ua == ub
+            # which top-level entries differ (a new stage in the plan, say)
+            report["metrics_differ"] = sorted(k for k in set(ua) | set(ub) if ua.get(k) != ub.get(k))
             continue
         x, y = _pixels(pa), _pixels(pb)
         if name.endswith(".png"):

@@ -86,7 +86,9 @@ def _quickstart_block(res: dict) -> str:
     if same:
         lines += ["", f"Same files on both sides: {'yes' if same['same_files'] else '**no**'}; EXR and grey PNG "
                   f"pixels that differ: {same['pixels_differ'] or 'none'}; `metrics.json` the same but for its "
-                  f"timings, versions and git sha: {'yes' if same.get('metrics_same_untimed') else '**no**'}."]
+                  f"timings, versions and git sha: {'yes' if same.get('metrics_same_untimed') else '**no**'}"
+                  + (f" (it differs in: {', '.join(same['metrics_differ'])})" if same.get("metrics_differ") else "")
+                  + "."]
     for key, label in (("sweep", "with FLIP (the default)"), ("sweep_no_flip", "with `--no-flip`")):
         if key in qs:
             b, t = qs[key]["base"], qs[key]["this"]

@@ -1,7 +1,7 @@
 """meshshade benchmark suite: our renderer beside VTK, every shading pass against
 its floors, and what accuracy costs.
 
-Run from a checkout:  python benchmarks/run.py   (about 15 minutes on 2 cores)
+Run from a checkout:  python benchmarks/run.py   (about 8 minutes on 2 cores)
 
 It writes benchmarks/results/<date>.json and prints a table. The file also holds, under
 ``threads`` and ``quickstart``, the documents of its two companions, each run in a process
