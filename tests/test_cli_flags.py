@@ -366,7 +366,7 @@ def _sweep_spec(monkeypatch, *args):
 
     seen = []
     monkeypatch.setattr(meshshade.studies.sweeps, "sweep", lambda spec, out, jobs=None: seen.append(spec) or [])
-    monkeypatch.setattr(meshshade.reports.sweep_report, "write_report", lambda out, targets: seen.append(targets))
+    monkeypatch.setattr(meshshade.reports.sweep_report, "write_report", lambda out, targets, workers: seen.append(targets))
     r = _run("sweep", *args)
     assert r.exit_code == 0, r.output
     return seen

@@ -9,7 +9,7 @@ import pytest
 from meshshade.request import RenderRequest
 from meshshade.pipeline.render import render
 from meshshade.shading.common import clip_at_zero
-from meshshade.shading.registry import MODES, resolve_modes
+from meshshade.shading.registry import MODES, ShadeContext, resolve_modes
 from meshshade.shading.slerp import scanline_parameters
 
 SMALL = (48, 32)     # non-square, so a swapped x and y is caught
@@ -599,3 +599,19 @@ def test_clip_at_zero_is_np_maximum_bit_for_bit(n):
     if n > 3:                                  # a strided view as input
         view = x[1::2]
         assert clip_at_zero(view).view(np.uint64).tolist() == np.maximum(view, 0.0).view(np.uint64).tolist()
+
+
+# closed and culled; an open sheet seen from below, drawn two-sided (every face flipped)
+@pytest.mark.parametrize(("shape", "eye"), [("sphere", (1.0, 2.0, 4.0)), ("sine", (1.0, 1.0, -3.0))])
+def test_flat_is_the_face_normals_n_dot_l_with_or_without_the_face_light_stage(shape, eye):
+    r = render(RenderRequest(shape=shape, facets=8, size=SMALL, modes=("flat",), scores=False,
+                             light=(-1.0, 0.4, 0.6), eye=eye))
+    g, mesh = r.gbuffer, r.shaded_mesh
+    assert (g.face_sign[g.face] < 0).any() == (shape == "sine")
+    light = np.array([-1.0, 0.4, 0.6]) / np.linalg.norm([-1.0, 0.4, 0.6])
+    fn = np.asarray(mesh.face_normals)[g.face]                     # per pixel, in the test
+    want = np.maximum(0.0, np.einsum("ij,j->i", fn, light) * g.face_sign[g.face])
+    np.testing.assert_allclose(r.modes["flat"].values, want, atol=1e-15, rtol=0)
+    # a context built without the stage's table (outside the pipeline) gets the same values
+    bare = MODES["flat"].shade(g, ShadeContext(light=light, mesh=mesh))
+    np.testing.assert_allclose(bare.values, want, atol=1e-15, rtol=0)

@@ -628,7 +628,7 @@ def sweep(click_ctx, shape, scene_file, facets, decimate, modes, normals, params
     from dataclasses import replace
     from pathlib import Path
 
-    from meshshade.io.files import ensure_writable_dir
+    from meshshade.io.files import cpu_budget, ensure_writable_dir
     from meshshade.reports.sweep_report import write_report
     from meshshade.studies.sweeps import JobsFailed, SweepSpec, hemisphere_lights
     from meshshade.studies.sweeps import sweep as run_sweep
@@ -696,7 +696,7 @@ def sweep(click_ctx, shape, scene_file, facets, decimate, modes, normals, params
         if engine is not None:
             engine.close()
     if rows or not failures:                            # a sweep whose every job failed has nothing to report
-        _log(f"report: {write_report(out_dir, targets=targets)}")
+        _log(f"report: {write_report(out_dir, targets=targets, workers=cpu_budget())}")
     workers = max((r.workers for r in rows), default=1)
     _log(f"{len(rows)} result rows in {out_dir}/results.sqlite and results.csv; jobs run on "
          f"{engine.name if engine is not None else 'local processes'}"
@@ -814,9 +814,10 @@ def profile(shape, facets, out_dir):
               help="Surface-PSNR targets (dB), comma-separated or repeated.")
 def report(out_dir, targets):
     """Write DIR/report.html (self-contained) and DIR/figures/ from DIR/results.sqlite."""
+    from meshshade.io.files import cpu_budget
     from meshshade.reports.sweep_report import write_report
 
-    page = write_report(out_dir, targets=targets)
+    page = write_report(out_dir, targets=targets, workers=cpu_budget())
     _log(f"report: {page}")
 
 

@@ -172,6 +172,7 @@ def flip_images(images: dict, reference: np.ndarray, surface_mask: np.ndarray, *
                     emap, mean, _ = flip_evaluator.evaluate(ref, test, dr, inputsRGB=dr == "LDR", applyMagma=False,
                                                             computeMeanError=True, parameters={"ppd": float(ppd)})
                     emap = np.ascontiguousarray(emap[:, :, 0])                  # (H, W, 1) -> (H, W) float32
+                    emap.flags.writeable = False           # one map may serve several modes
                     surface = float(np.mean(emap[inner], dtype=np.float64)) if n_inner else None
                     done[key] = FlipScore(dynamic_range=dr, ppd=float(ppd), mean=float(mean), surface=surface,
                                           radius=radius, surface_pixels=n_inner, error_map=emap)

@@ -135,7 +135,8 @@ def erode_square(mask: np.ndarray, radius: int) -> np.ndarray:
 def erode_diamond(mask: np.ndarray, radius: int) -> np.ndarray:
     """Pixels whose whole diamond of ``radius`` (|dx| + |dy| <= radius) lies in ``mask``, outside
     the image counting as outside the mask: ``scipy.ndimage.binary_erosion(mask,
-    iterations=radius, border_value=0)`` (its default cross, ``radius`` times).
+    iterations=radius, border_value=0)`` (its default cross, ``radius`` times) for radius >= 1;
+    the mask itself for radius 0 (where scipy's ``iterations=0`` erodes until nothing changes).
 
     Parameters
     ----------

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io.files import atomic_write, cpu_budget
+from ..io.files import atomic_write
 from ..studies.sweeps.columns import report_columns
 from ..studies.sweeps.provenance import SWEEP_INFO_NAME, read_sweep_info
 from ..studies.sweeps.store import (DB_NAME, load_contact, read_contact, read_failures, read_modes, read_results,
@@ -120,7 +120,7 @@ def _figure(chart: Chart, caption: str) -> str:
 
 
 def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
-                 flip_target: float = DEFAULT_FLIP_TARGET, workers: int | None = None) -> Path:
+                 flip_target: float = DEFAULT_FLIP_TARGET, workers: int = 1) -> Path:
     """Write ``out_dir/report.html`` and ``out_dir/figures/*`` from ``out_dir/results.sqlite``.
 
     Parameters
@@ -131,8 +131,10 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
         for a mesh file), among those the sweep wrote (default: all, the lowest, middle and
         highest level the sweep chose).
     flip_target : the surface-FLIP target (at most this mean FLIP), answered when the rows have FLIP.
-    workers : processes that draw the figures (default: the CPUs this process may use); 1 draws
-        them in this process. The figures are the same either way.
+    workers : processes that draw the figures; 1 (the default) draws them in this process. More
+        start that many processes with "spawn", which re-imports the caller's main module (a
+        script needs its ``if __name__ == "__main__":`` guard); the ``meshshade`` command passes
+        the CPUs it may use. The figures are the same either way.
 
     The report reads only the store and the files of ``out_dir``; it never renders.
 
@@ -147,7 +149,7 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
         raise InputError(f"out_dir: {db} holds no results yet", "out_dir")
     if not (isinstance(flip_target, (int, float)) and 0 < flip_target <= 1):
         raise InputError(f"flip_target must be a mean FLIP in (0, 1], got {flip_target!r}", "flip_target")
-    if workers is not None and not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise InputError(f"workers must be a whole number >= 1, got {workers!r}", "workers")
     targets = tuple(float(t) for t in targets)
     figdir = out / "figures"
@@ -200,7 +202,7 @@ def write_report(out_dir, targets=(30.0, 40.0, 50.0), contact_facets=None,
     loaded = [(e, load_contact(out, e)) for e in contact]
     plans = [_combination_charts(c, modes, styles, flip, axis, figdir, surfaces) for c in combos]
     count = sum(len(p) for p in plans) + bool(loaded)
-    with _figure_pool(cpu_budget() if workers is None else workers, count) as pool:
+    with _figure_pool(workers, count) as pool:
         # the contact sheet, one of the longest to draw, first: the pool takes them in order
         sheet = pool.submit(contact_sheet, loaded, _contact_modes(loaded, modes), figdir) if loaded else None
         charts = [{k: pool.submit(fn, *args) for k, (fn, args) in p.items()} for p in plans]

@@ -31,7 +31,6 @@ from .registry import ModeResult
 
 __all__ = [
     "PHONG_MIN_LENGTH",
-    "by_chunks",
     "clip_at_zero",
     "corner_normals",
     "finish",
@@ -121,31 +120,6 @@ def finish_fast(name: str, gbuf, ctx, values: np.ndarray, hard: np.ndarray, vect
     return ModeResult(res.name, res.image, res.values, res.normal, res.diagnostics, normal_time_s=spent)
 
 
-def by_chunks(gbuf, ctx, kernel) -> tuple[np.ndarray, np.ndarray]:
-    """Run a scalar fast pass chunk by chunk.
-
-    Parameters
-    ----------
-    gbuf : meshshade.raster.GBuffer
-    ctx : ShadeContext
-    kernel : callable ``(gbuf, ctx, chunk, out) -> hard``
-        Writes the values of one ``meshshade.raster.RunChunk`` into ``out`` (m,) float64
-        (its last operation's output, so nothing is copied) and returns the covered-pixel
-        indices (k,) intp of its hard pixels.
-
-    Returns
-    -------
-    values : (n,) float64
-    hard : (k,) intp, every chunk's hard pixels
-    """
-    runs = gbuf.runs
-    values = np.empty(runs.n)
-    hard = [np.zeros(0, dtype=np.intp)]
-    for c in runs.chunks:
-        hard.append(kernel(gbuf, ctx, c, values[c.lo:c.hi]))
-    return values, np.concatenate(hard)
-
-
 def clip_at_zero(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """max(0, x) elementwise, bit for bit ``np.maximum(x, 0.0)`` (NaN kept, -0.0 made +0.0),
     about 3 times as fast on cache-resident arrays.
@@ -164,6 +138,8 @@ def clip_at_zero(x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     -------
     (n,) float64, ``out``
     """
+    if x.ndim != 1:                            # the blocks are of a 1-D array
+        return np.maximum(x, 0.0, out=out)
     if out is None:
         out = np.empty_like(x)
     block = _ZEROS.size

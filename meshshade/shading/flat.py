@@ -32,20 +32,16 @@ def shade_flat(gbuf, ctx) -> ModeResult:
     """Flat shading: the unit face normal, flipped toward the viewer on back faces.
 
     Values are constant per face: the frame's table of N_f . L per face (the ``face-light``
-    stage), flipped and clipped, gathered per pixel, which is the mode's floor. (The per-run
-    values repeated along the runs made the pass 1.5 to 1.6 times as long at 40k and 1M
-    triangles, and each band of a frame computing the table for itself would repeat it.)
+    stage, made once for every band of the frame), gathered per pixel, flipped and clipped per
+    pixel, so that no band does work per face. A context built without the table (a caller of
+    the passes outside the pipeline) gets it computed here.
     """
-    face, table = gbuf.face, ctx.face_light
+    face = gbuf.face
+    table = ctx.face_light if ctx.face_light is not None else ctx.mesh.face_normals @ ctx.light
+    values = table.take(face)
     if not gbuf.all_front:
-        table = table * gbuf.face_sign
-    # the clip commutes with the gather: on the table where it is the shorter (coarse meshes),
-    # else on the pixels' values
-    if table.size <= face.size:
-        values = clip_at_zero(table).take(face)
-    else:
-        values = table.take(face)
-        clip_at_zero(values, out=values)
+        values *= gbuf.face_sign.take(face)
+    clip_at_zero(values, out=values)
     normal = flat_normals(gbuf, ctx) if ctx.want_normals else None
     return finish("flat", gbuf, values, normal)
 

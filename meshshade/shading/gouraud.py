@@ -52,8 +52,8 @@ def interpolate_vertex_light(gbuf, ctx, clip: bool) -> np.ndarray:
       cost more than their work once runs are one or two pixels long, and over all R runs
       at once (1.3M at 1M triangles and 2048^2) its temporaries spill to memory;
     * the expansion ``v0 + dv * offset`` (``RunChunk.expand``) and the clip run chunk by
-      chunk, the first spread gathered straight into the result and the clip done there,
-      where the whole-frame form copied every chunk's values into place and clipped after;
+      chunk, the first spread gathered straight into the result and the clip done there (no
+      copy of a chunk's values into place, no second pass to clip);
     * with no face flipped and more runs than vertices, classic Gouraud clips the vertex
       table once instead of the three gathered corners of every run;
     * every clip is ``clip_at_zero`` (NumPy's two-array maximum, 3 times as fast as

@@ -158,7 +158,7 @@ def _phong_group(gbuf, ctx, group, values) -> list[np.ndarray]:
             short = s2 < threshold
         else:
             # one reduction finds the (rare) chunks with a short normal; a NaN fails the
-            # test too, so such a chunk takes the per-pixel comparison as before
+            # test too, so such a chunk takes the per-pixel comparison
             short = None if s2.min() >= threshold else s2 < threshold
         if short is not None and short.any():
             hard.append(np.flatnonzero(short) + lo)

@@ -141,12 +141,15 @@ class MidNormalTable:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def rows_of(self, mesh, faces: np.ndarray) -> np.ndarray:
-        """The rows (k,) intp of the faces ``faces`` (k,) intp, computing those not yet done."""
-        rows = self.row.take(faces)
-        if rows.size == 0 or rows.min() >= 0:
-            return rows
+        """The rows (k,) intp of the faces ``faces`` (k,) intp, computing those not yet done.
+
+        Always under the lock, whose acquire and release order the memory accesses of the
+        threads (a row index is then never seen before its mid-normals, on any CPU); one lock
+        per chunk of pixels costs nothing beside the chunk."""
         with self.lock:
-            rows = self.row.take(faces)                              # again, under the lock
+            rows = self.row.take(faces)
+            if rows.size == 0 or rows.min() >= 0:
+                return rows
             todo = np.unique(faces[rows < 0])
             if todo.size:
                 ft = mesh.faces_t
@@ -169,7 +172,8 @@ def mid_normal_table(mesh) -> MidNormalTable:
     kept on the mesh (``Mesh.derived``) for its later frames.
 
     The mid-normals depend on the mesh alone, so they are computed once per face, for the
-    faces drawn only. Rows are ``pn_mid_normals``'s, whose arithmetic is per face, so a row
+    faces drawn only, and kept as long as the mesh (72 bytes a face, plus an 8-byte row index
+    for every face). Rows are ``pn_mid_normals``'s, whose arithmetic is per face, so a row
     has the same bits whichever faces it was computed with.
     """
     return mesh.derived("pn-normals", _empty_table)
@@ -318,8 +322,9 @@ def _pn_pass(gbuf, ctx, normal: np.ndarray | None):
         rows = table.rows_of(ctx.mesh, face)
         out = normal[sl] if normal is not None else buf[:face.size]
         out, short = pn_normal_chunk(gbuf, ctx, table.mid, rows, sl, out, scratch)
-        # the (k, 3) @ (3,) matmul of the unit normals, as before (BLAS: its bits do not
-        # depend on the rows batched together, but differ from three products and two sums)
+        # the (k, 3) @ (3,) matmul of the unit normals, the product that fixes the images' bits
+        # (BLAS: its bits do not depend on the rows batched together, but differ from three
+        # products and two sums)
         np.matmul(out, ctx.light, out=values[sl])
         shorts += int(np.count_nonzero(short))
         if table.any_degenerate:

@@ -29,7 +29,7 @@ SPHERICAL_MAX_ITERATIONS = 2000
 
 #: Pixels per slice of the iteration, each iterated and compacted on its own. A step has a
 #: few dozen (m,) temporaries: at this size they stay in L2, where over all the covered pixels
-#: at once (as before) every step streamed them through memory.
+#: at once every step would stream them through memory.
 _SLICE = 1 << 14
 #: The pixels still iterating are compacted (their state copied to fresh, shorter arrays)
 #: only once this share of the slice's rows has converged: a compaction copies 16 arrays, a
@@ -144,7 +144,7 @@ def _iterate(q, corner, w, fallback, max_iterations: int, tolerance: float):
             theta *= 2.0
             theta *= w[k]
             scale = _divide_or_zero(theta, length)
-            if step is None:                  # the sum starts from 0, as before
+            if step is None:                  # the sum starts from 0 (0 + x: -0.0 becomes +0.0)
                 step = [np.add(np.multiply(scale, perp[c], out=perp[c]), 0.0, out=perp[c]) for c in range(3)]
             else:
                 for c in range(3):
