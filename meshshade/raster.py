@@ -550,6 +550,8 @@ class GBuffer:
     thin_pixels : (k,) intp
         The covered pixels drawn by thin faces (``THIN_FACE``), which the run-based
         passes recompute per pixel with the clamped ``weights_at``.
+    thin_runs : (k,) intp
+        The run of each of those pixels.
     runs : Runs
         The covered pixels grouped into runs of one face on one row.
     weights : (3, n) float64
@@ -755,6 +757,11 @@ class GBuffer:
     @property
     def thin_pixels(self) -> np.ndarray:
         return self._thin[0]
+
+    @property
+    def thin_runs(self) -> np.ndarray:
+        """(k,) intp, the run of each of ``thin_pixels``."""
+        return self._thin[1]
 
     @cached_property
     def _thin(self) -> tuple[np.ndarray, np.ndarray]:

@@ -133,10 +133,9 @@ def interpolate_vertex_light(gbuf, ctx, clip: bool) -> np.ndarray:
                 val += v0c.take(ch.index, out=scratch[:m], mode="clip") if m <= scratch.size else v0c.take(ch.index)
             clip_at_zero(val, out=out)
     # thin faces' pixels: per pixel, with the clamped, renormalised weights, as ``GBuffer.interpolate_runs``
-    thin = gbuf.thin_pixels
+    thin, thin_run = gbuf.thin_pixels, gbuf.thin_runs
     for a in range(0, thin.size, gbuf.pixel_chunk):
-        p = thin[a:a + gbuf.pixel_chunk]
-        run = np.searchsorted(runs.start, p, side="right") - 1
+        p, run = thin[a:a + gbuf.pixel_chunk], thin_run[a:a + gbuf.pixel_chunk]
         c = corners(runs.vid[:, run], None if sign is None else sign[run])
         w = gbuf.weights_at(p)
         values[p] = clip_at_zero(w[0] * c[0] + w[1] * c[1] + w[2] * c[2])

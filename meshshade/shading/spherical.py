@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import sin_cos
+from ..kernels import dot_soa, sin_cos
 from .common import PHONG_MIN_LENGTH, clip_at_zero, finish, toward_viewer
 from .registry import ModeResult, ModeSpec, PixelNormals, register
 
@@ -150,9 +150,7 @@ def _iterate(q, corner, w, fallback, max_iterations: int, tolerance: float):
                 for c in range(3):
                     perp[c] *= scale
                     step[c] += perp[c]
-        length = step[0] * step[0]
-        length += step[1] * step[1]
-        length += step[2] * step[2]
+        length = dot_soa(step, step)
         np.sqrt(length, out=length)
         # exp_q(step) = cos|step| q + sin|step| step / |step|
         sin, cos = sin_cos(length)
@@ -161,9 +159,7 @@ def _iterate(q, corner, w, fallback, max_iterations: int, tolerance: float):
             q[c] *= cos
             step[c] *= g
             q[c] += step[c]
-        norm = q[0] * q[0]
-        norm += q[1] * q[1]
-        norm += q[2] * q[2]
+        norm = dot_soa(q, q)
         np.sqrt(norm, out=norm)
         # a step that finishes no row (the first few, usually) needs no test per row
         done = length < tolerance if length.min() < tolerance else None
